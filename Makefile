@@ -10,7 +10,7 @@ export SETUPTOOLS_USE_DISTUTILS := stdlib
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo lint test test-fast bench clean
 setup: $(VENV)/.stamp
 
 $(VENV)/.stamp: requirements.txt constraints.txt
@@ -26,7 +26,10 @@ $(VENV)/.stamp: requirements.txt constraints.txt
 demo: setup
 	$(PY) -m solver.case steady_coiling
 
-test: setup
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: setup lint
 	$(PY) -m pytest -q tests
 
 test-fast: setup

@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.results import write_csv
 from solver.rod.dragged import solve_dragged
 from solver.rod.model import Thread
 from solver.rod.stability import MeanderStability, onset
 from solver.rod.steady import Discretisation, SteadyCoiling, solve_robust
-from solver.results import write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"
@@ -128,7 +128,8 @@ def main():
         print(f"{'cells':>5} {'k':>2} {'dofs':>6} {'time/s':>8} {'V_c':>16} {'rel.err':>9} {'digits':>6} {'solves':>6}"
               f" {'steady/s':>8}")
         for r in rows:
-            print(f"{r[1]:5d} {r[2]:2d} {r[3]:6d} {r[4]:8.2f} {r[5]:16.12f} {r[6]:9.2e} {r[7]:6.1f} {r[9]:6d} {r[10]:8.3f}")
+            print(f"{r[1]:5d} {r[2]:2d} {r[3]:6d} {r[4]:8.2f} {r[5]:16.12f} {r[6]:9.2e} {r[7]:6.1f} {r[9]:6d} "
+                  f"{r[10]:8.3f}")
         try:
             import matplotlib
             matplotlib.use("Agg")

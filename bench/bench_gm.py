@@ -194,11 +194,11 @@ def main():
     ref = (ref_orb.T, ref_orb.multipliers)
     for h in (0.04, 0.02, 0.01, 0.005):
         find_orbit(GM(v), START, h=h)
-        t, (orb, _) = best_time(lambda: find_orbit(GM(v), START, h=h), 7)
+        t, (orb, _) = best_time(lambda h=h: find_orbit(GM(v), START, h=h), 7)
         rows.append(dict(task="orbit v=0.3", method="gm RK4 mesh + Newton", setting=f"h={h}", wall_s=t,
                          error=err(orb.T, orb.multipliers, ref), note=""))
     for rtol in (1e-6, 1e-8, 1e-10):
-        t, (T, mu) = best_time(lambda: scipy_orbit(v, rtol), 2)
+        t, (T, mu) = best_time(lambda rtol=rtol: scipy_orbit(v, rtol), 2)
         log(f"  scipy rtol={rtol:g}: {t:.3f} s")
         rows.append(dict(task="orbit v=0.3", method="scipy solve_ivp DOP853 + Newton", setting=f"rtol={rtol:g}",
                          wall_s=t, error=err(T, mu, ref), note=""))
@@ -230,7 +230,8 @@ def main():
         log(f"  scipy peer v={vv:.2f}: {time.perf_counter() - t1:.2f} s")
     rows.append(dict(task="two-way sweep, 201 v", method="scipy solve_ivp DOP853 + Newton", setting="rtol=1e-10",
                      wall_s=t_sub / len(sub) * 402, error=np.nan,
-                     note=f"extrapolated from {len(sub)} orbits ({t_sub:.1f} s), each started on the orbit at v - 0.005"))
+                     note=f"extrapolated from {len(sub)} orbits ({t_sub:.1f} s), each started on the orbit "
+                          "at v - 0.005"))
     log('4. diagram')
     # 4. diagram
     diagram()

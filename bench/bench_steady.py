@@ -30,7 +30,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
@@ -86,14 +85,14 @@ def bench_fe(refv, repeat, rows):
                 prob.solve()
                 nb = prob.bvp.values()
 
-                def go():
+                def go(prob=prob, nb=nb):
                     prob.set_param(TH.H)
                     prob.bvp.set_nodal(nb)
                     return prob.solve()
                 t, r = best(go, repeat)
                 rows.append((meth, start, k, n, prob.bvp.ndofs, t, err(fe_values(r), refv), r.newton_iterations))
 
-            def crude():
+            def crude(prob=prob):
                 prob.set_param(TH.H)
                 prob.crude_guess()
                 return prob.solve()
@@ -108,9 +107,10 @@ def bench_bvp(refv, repeat, rows):
     for tol in (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9):
         for start, dH in STARTS.items():
             nb = ref.solve(TH.with_(H=TH.H - dH), tol=tol)
-            t, r = best(lambda: ref.continue_in_H(TH, [TH.H], start=nb, tol=tol, nodes=101)[0], repeat)
+            t, r = best(lambda nb=nb, tol=tol: ref.continue_in_H(TH, [TH.H], start=nb, tol=tol, nodes=101)[0],
+                        repeat)
             rows.append(("solve_bvp", start, 4, r.nodes, 16 * r.nodes, t, err(bvp_values(r), refv), r.niter))
-        t, r = best(lambda: ref.solve(TH, tol=tol), max(1, repeat // 2))
+        t, r = best(lambda tol=tol: ref.solve(TH, tol=tol), max(1, repeat // 2))
         rows.append(("solve_bvp", "crude", 4, r.nodes, 16 * r.nodes, t, err(bvp_values(r), refv), r.niter))
         print(f"solve_bvp tol {tol:.0e}: err {rows[-1][6]:.2e}, warm {rows[-3][5]*1e3:.1f} ms,"
               f" step {rows[-2][5]*1e3:.1f} ms, crude {t*1e3:.1f} ms", flush=True)
@@ -144,8 +144,10 @@ def main():
     bench_fe(refv, a.repeat, rows)
     bench_bvp(refv, a.repeat, rows)
     (imp_c, build_c), (imp_w, build_w) = cold_jit()
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    machine = f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}"
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    machine = (f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+               f"{platform.python_version()}")
     from solver.results import write_csv
     write_csv(a.out / "steady_bench.csv", ["method", "start", "degree", "mesh", "dofs", "wall_time_s",
                                            "rel_error", "iterations"], rows)
@@ -157,7 +159,8 @@ def main():
 
 def summarise(rows):
     """Speed ratio at matched accuracy: the fastest run reaching each target error."""
-    print("\n| start | target error | FE best (ms) | FE-mumps best (ms) | solve_bvp best (ms) | ratio FE | ratio FE-mumps |")
+    print("\n| start | target error | FE best (ms) | FE-mumps best (ms) | solve_bvp best (ms) | ratio FE "
+          "| ratio FE-mumps |")
     print("|---|---|---|---|---|---|---|")
 
     def fastest(meth, start, target):

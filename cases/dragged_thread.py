@@ -23,7 +23,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Optional
 
 from solver import registry
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
@@ -42,7 +41,7 @@ class DraggedParams(ThreadParams, DiscParams):
 
     H: float = param(0.8, "fall height (nozzle to belt)", LEN, range=H_RANGE)
     V: float = param(1.2, "belt speed", SPEED, range=POSITIVE)
-    V_si: Optional[float] = param(None, "belt speed (SI input, needs --nu)", "m/s", range=POSITIVE, optional=True)
+    V_si: float | None = param(None, "belt speed (SI input, needs --nu)", "m/s", range=POSITIVE, optional=True)
     compare_coiling: bool = param(True, "also solve steady coiling at the same H, a0, U0 (for V/U_c)")
     plots: bool = param(True, "write the PNG pictures")
 
@@ -110,7 +109,6 @@ def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     files = write_thread_fields(out, prof)
     if p.plots:
         from postprocess.dragged_plots import plot_radius_profiles, plot_shape
-
         from postprocess.render import render_thread
         ttl = f"dragged thread H={th.H:.3g} V={V:.4g}: x_c={res.contact_x:.4g}, L={res.L:.4g}"
         plot_shape(prof, out / "shape.png", ttl)

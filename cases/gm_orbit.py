@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -32,10 +31,10 @@ class GMOrbitParams(LawParams):
     v: float = param(0.3, "belt speed over coiling speed V/U_c", range=UNIT_INTERVAL)
     perturbation: float = param(0.05, "initial offset of the starting coil in y", "R_c",
                                 range=Range(0.0, 1.0, False, False))
-    start_x: Optional[float] = param(None, "start from this x instead of the perturbed coil (with --start-y, "
+    start_x: float | None = param(None, "start from this x instead of the perturbed coil (with --start-y, "
                                      "--start-theta): reaches coexisting attractors", "R_c", optional=True)
-    start_y: Optional[float] = param(None, "start y (see --start-x)", "R_c", optional=True)
-    start_theta: Optional[float] = param(None, "start tangent angle theta (see --start-x)", "rad", optional=True)
+    start_y: float | None = param(None, "start y (see --start-x)", "R_c", optional=True)
+    start_theta: float | None = param(None, "start tangent angle theta (see --start-x)", "rad", optional=True)
     ramp: int = param(0, "reach v quasi-statically: this many equal steps from v = 0, each started on the "
                       "previous orbit (0: integrate at v directly)", range=Range(0, 10000, False, False))
     periods: int = param(6, "periods of the deposited trace written and drawn",
@@ -105,7 +104,8 @@ def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
             all_multipliers=[[float(m.real), float(m.imag)] for m in orb.all_multipliers],
             half_period_multipliers=None if hm is None else [[float(m.real), float(m.imag)] for m in hm],
             stable=orb.stable, symmetric=orb.sym,
-            symmetry=("mirror y -> -y with a half-period shift" if orb.sym else "none (its mirror image is also an orbit)"),
+            symmetry=("mirror y -> -y with a half-period shift" if orb.sym
+                      else "none (its mirror image is also an orbit)"),
             winding=orb.winding, signature=sig.as_dict(), start_state=list(orb.u0),
             newton=dict(iterations=orb.iterations, residual=orb.residual, converged=orb.converged,
                         mesh_steps=n_steps(orb.N), graded_mesh=isinstance(orb.N, np.ndarray),

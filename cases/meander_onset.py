@@ -216,7 +216,8 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
           f" dRe(lambda)/dV = {dRe_dV:.4g}")
     if tcheck is not None:
         parts = [f"V/V_c={c['V_over_V_c']:.2f}: fitted {c['fitted_rate'][0]:+.4f}{c['fitted_rate'][1]:+.4f}i, "
-                 f"eigen (BE image) {c['predicted_rate'][0]:+.4f}{c['predicted_rate'][1]:+.4f}i" for c in tcheck["runs"]]
+                 f"eigen (BE image) {c['predicted_rate'][0]:+.4f}{c['predicted_rate'][1]:+.4f}i"
+                 for c in tcheck["runs"]]
         print("  time-dependent check (backward Euler, generic perturbation): " + "; ".join(parts)
               + f"; confirms onset: {tcheck['confirms_onset']}")
     print(f"  onset mode out-of-plane fraction {weight:.12f}, family coupling {coupling:.1e};"

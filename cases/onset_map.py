@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from cases.dragged_thread import H_RANGE
-from cases.meander_onset import MeanderOnsetParams, _check as _check_onset
+from cases.meander_onset import MeanderOnsetParams
+from cases.meander_onset import _check as _check_onset
 from solver import registry
 from solver.errors import SolveError
 from solver.params import ParameterError, Range, as_dict, param

@@ -77,8 +77,8 @@ def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     write_profile(out, prof)
     files = write_thread_fields(out, prof)
     if p.plots:
-        from postprocess.rod_plots import plot_radius_profile
         from postprocess.render import render_heel, render_thread
+        from postprocess.rod_plots import plot_radius_profile
         ttl = f"steady coiling H={th.H:.3g} a0={th.a0:.3g} U0={th.U0:.3g}: U_c={res.U_c:.4g}"
         plot_radius_profile(prof, th.a0, out / "radius_profile.png", ttl)
         render_thread(prof, out / "thread.png", ttl)

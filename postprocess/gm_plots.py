@@ -95,7 +95,7 @@ def plot_sweep(folder: Path) -> Path:
     a1.set_ylim(-0.6, 1.6)
     a2.legend(list(handles.values()), list(handles.keys()), fontsize=7, ncol=1, loc="upper right",
               frameon=False, title="patterns", title_fontsize=7)
-    for d, mk, lab in ((up, "^", "up"), (dn, "v", "down")):
+    for d, mk in ((up, "^"), (dn, "v")):
         pats = d["pattern"] if d["pattern"].dtype == object else np.array([""] * len(d["v"]))
         cols = [_color(str(p)) for p in pats]
         a2.scatter(d["v"], d["period_over_coil"], marker=mk, s=10, c=cols, alpha=0.8)

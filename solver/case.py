@@ -66,7 +66,8 @@ def _number_type(f, t):
             where = f" in {rng}" if rng else ""
             raise argparse.ArgumentTypeError(f"expected {kind}{where}, got {text!r}") from None
         if t is float and not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"expected a finite number{' in ' + str(rng) if rng else ''}, got {text!r}")
+            where = f" in {rng}" if rng else ""
+            raise argparse.ArgumentTypeError(f"expected a finite number{where}, got {text!r}")
         return v
 
     conv.__name__ = flag

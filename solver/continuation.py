@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 from petsc4py import PETSc
@@ -39,10 +40,17 @@ class Continuable(Protocol):
 
     solver: object
 
-    def get_param(self) -> float: ...
-    def set_param(self, p: float) -> None: ...
-    def vector(self) -> PETSc.Vec: ...
-    def accept(self, info): ...
+    def get_param(self) -> float:
+        """The continued parameter's current value."""
+
+    def set_param(self, p: float) -> None:
+        """Set the continued parameter (a Constant of the compiled forms)."""
+
+    def vector(self) -> PETSc.Vec:
+        """The live PETSc solution vector."""
+
+    def accept(self, info):
+        """Turn a converged state into a result; raise SolveError if it is not physical."""
 
 
 def natural_step(prob: Continuable, p_target: float, *, min_fraction: float = 1.0 / 256,

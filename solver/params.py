@@ -11,8 +11,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+from typing import Any
 
 
 class ParameterError(ValueError):
@@ -29,6 +30,7 @@ class Range:
     hi_open: bool = True
 
     def contains(self, v: float) -> bool:
+        """Whether the finite number ``v`` lies in the interval."""
         if not math.isfinite(v):
             return False
         if v < self.lo or (self.lo_open and v == self.lo):
@@ -50,8 +52,8 @@ NONNEGATIVE = Range(0.0, math.inf, False, True)
 UNIT_INTERVAL = Range(0.0, 1.0, False, False)
 
 
-def param(default: Any, help: str, unit: str = "", *, range: Optional[Range] = None,
-          choices: Optional[Sequence[Any]] = None, optional: bool = False):
+def param(default: Any, help: str, unit: str = "", *, range: Range | None = None,
+          choices: Sequence[Any] | None = None, optional: bool = False):
     """Make a dataclass field carrying help, unit and valid range.
 
     Args:
@@ -100,7 +102,7 @@ def check_value(f: dataclasses.Field, v: Any) -> None:
         raise ParameterError(f"{name} is required")
     t = field_type(f)
     if t in (int, float) and not isinstance(v, bool):
-        rng: Optional[Range] = md.get("range")
+        rng: Range | None = md.get("range")
         if rng is not None and not rng.contains(float(v)):
             unit = f" {md['unit']}" if md.get("unit") else ""
             raise ParameterError(f"{name} must be in {rng}{unit}, got {v!r}")

@@ -11,11 +11,12 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import pkgutil
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
-_CASES: dict[str, "CaseSpec"] = {}
+_CASES: dict[str, CaseSpec] = {}
 
 
 @dataclass
@@ -33,7 +34,7 @@ class RunContext:
     out: Path
     petsc_options: dict
     progress: bool = True
-    resume_dir: Optional[Path] = None
+    resume_dir: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -45,12 +46,12 @@ class CaseSpec:
     params: type
     run: Callable[[Any, RunContext], dict]
     terms: tuple = ()
-    check: Optional[Callable[[Any], None]] = None
+    check: Callable[[Any], None] | None = None
     resumable: bool = False
 
 
 def register(name: str, summary: str, params: type, run: Callable, *, terms=(),
-             check: Optional[Callable] = None, resumable: bool = False) -> CaseSpec:
+             check: Callable | None = None, resumable: bool = False) -> CaseSpec:
     """Register a case by name (called by case modules at import)."""
     if not dataclasses.is_dataclass(params):
         raise TypeError(f"case {name}: params must be a dataclass")

@@ -38,7 +38,7 @@ class Scales:
         return self.length**3 / self.time
 
     def tension(self, rho: float) -> float:
-        """rho nu^(4/3) g^(1/3), N/m."""
+        """Rho nu^(4/3) g^(1/3), N/m."""
         return rho * self.nu ** (4.0 / 3.0) * self.g ** (1.0 / 3.0)
 
 

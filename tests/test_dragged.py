@@ -13,7 +13,7 @@ import pytest
 
 from solver.errors import SolveError
 from solver.rod import exact
-from solver.rod.dragged import (STATE, DraggedThread, StretchingCatenary, solve_dragged)
+from solver.rod.dragged import STATE, DraggedThread, StretchingCatenary, solve_dragged
 from solver.rod.model import Thread
 from solver.rod.steady import Discretisation
 

@@ -148,8 +148,8 @@ def test_gm_bifurcation_outputs(tmp_path):
 
 def test_gm_sweep_resumes_after_an_interruption(tmp_path, monkeypatch):
     import solver.gm.analysis as A
-    from solver.registry import RunContext
     from cases.gm_sweep import GMSweepParams, run
+    from solver.registry import RunContext
     from solver.results import read_csv
     p = GMSweepParams(points=15, plots=False)
     fresh = tmp_path / "fresh"

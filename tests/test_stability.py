@@ -12,8 +12,17 @@ import pytest
 
 from solver.errors import SolveError
 from solver.rod.model import Thread
-from solver.rod.stability import (MeanderStability, QuasiStaticStepper, backward_euler_image, dense_spectrum,
-                                  fit_rate, known_spectrum_problem, onset, solve_pencil, sub_pencil)
+from solver.rod.stability import (
+    MeanderStability,
+    QuasiStaticStepper,
+    backward_euler_image,
+    dense_spectrum,
+    fit_rate,
+    known_spectrum_problem,
+    onset,
+    solve_pencil,
+    sub_pencil,
+)
 from solver.rod.steady import Discretisation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,7 +105,8 @@ def test_in_plane_transport_modes_have_the_residence_time_period(stab40):
     """The least damped in-plane pair is radius perturbations carried from nozzle to belt:
     its frequency is close to 2 pi / T_res, T_res = int ds / U (tests the mass and time terms of B)."""
     pr = stab40.steady.profiles()
-    T_res = np.trapz(1.0 / pr["U"], pr["s"])
+    from scipy.integrate import trapezoid
+    T_res = trapezoid(1.0 / pr["U"], pr["s"])
     sp = stab40.spectrum()
     lam = sp.inp[sp.inp.imag > 0]
     least = lam[np.argmax(lam.real)]

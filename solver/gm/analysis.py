@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -43,12 +43,13 @@ class SweepRecord:
 
     v: float
     pattern: str
-    orbit: Optional[Orbit]
+    orbit: Orbit | None
     signature: object = None
     s_settle: float = 0.0
     error: str = ""
 
     def row(self) -> dict:
+        """The table row of this sweep value (NaN where there is no orbit)."""
         o = self.orbit
         if o is None:
             mu = [np.nan, np.nan]
@@ -67,10 +68,10 @@ class SweepRecord:
                     s_settle=self.s_settle)
 
 
-def sweep(vs: Sequence[float], law: Optional[CurvatureLaw] = None, u_start=None, *,
+def sweep(vs: Sequence[float], law: CurvatureLaw | None = None, u_start=None, *,
           h: float = H_SHOOT, kick: float = 1e-6, s_max: float = 6000.0,
-          progress: Optional[Callable[[], None]] = None,
-          on_record: Optional[Callable[[SweepRecord, np.ndarray], None]] = None) -> list:
+          progress: Callable[[], None] | None = None,
+          on_record: Callable[[SweepRecord, np.ndarray], None] | None = None) -> list:
     """Quasi-static sweep over the values ``vs`` (in the given order).
 
     Args:
@@ -123,6 +124,7 @@ class Diagram:
 
     @property
     def bifurcations(self) -> list:
+        """All located bifurcations, branch by branch."""
         out = []
         for b in self.branches:
             out.extend(b.bifurcations)
@@ -158,9 +160,9 @@ def _branch_name(br: Branch, taken: set) -> str:
     return name
 
 
-def diagram(law: Optional[CurvatureLaw] = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
+def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
             sweep_step: float = 0.05, h: float = H_SHOOT, max_depth: int = 1,
-            progress: Optional[Callable[[], None]] = None, cont_kw: Optional[dict] = None,
+            progress: Callable[[], None] | None = None, cont_kw: dict | None = None,
             multistart: bool = True, resonant: bool = False) -> Diagram:
     """Continue every periodic branch found from the seeds (module docstring).
 

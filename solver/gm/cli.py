@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -25,7 +24,7 @@ class LawParams:
 
     b: float = param(SEED_B, "constant b of the seed's curvature fit A(phi) = b^2 cos(phi)/(1 - b cos(phi))",
                      range=OPEN_UNIT)
-    kappa_table: Optional[str] = param(None, "CSV with columns r, phi, kappa to fit the curvature law to "
+    kappa_table: str | None = param(None, "CSV with columns r, phi, kappa to fit the curvature law to "
                                        "(replaces the seed's fit)", optional=True)
     h: float = param(0.01, "RK4 step of the shooting mesh", "R_c (arc length)",
                      range=Range(1e-4, 0.1, False, False))

@@ -41,13 +41,13 @@ predictor is that eigenvector with :math:`dv = dT = 0`.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
 
 import numpy as np
 
 from solver.gm.model import GM, MIRROR
-from solver.gm.orbits import MESH_E2, H_SHOOT, Orbit, flow, make_mesh, mesh_steps, name_orbit
+from solver.gm.orbits import H_SHOOT, MESH_E2, Orbit, flow, make_mesh, mesh_steps, name_orbit
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +68,7 @@ class Point:
 
     @property
     def v(self) -> float:
+        """The belt speed v = V/U_c of the point."""
         return self.orbit.v
 
 
@@ -80,10 +81,11 @@ class Bifurcation:
     branch: str
     T: float
     multipliers: list
-    point: Optional[Point] = field(default=None, repr=False)
+    point: Point | None = field(default=None, repr=False)
     detail: str = ""
 
     def as_dict(self) -> dict:
+        """The bifurcation as a JSON-ready dict."""
         return dict(type=self.type, v=self.v, branch=self.branch, period=self.T,
                     multipliers=[[float(np.real(m)), float(np.imag(m))] for m in self.multipliers],
                     detail=self.detail)
@@ -235,7 +237,7 @@ class Continuation:
 
     # -- one branch ----------------------------------------------------------------
     def run(self, orb: Orbit, name: str, *, direction: int = 1, tangent0=None,
-            progress: Optional[Callable[[], None]] = None, origin: str = "",
+            progress: Callable[[], None] | None = None, origin: str = "",
             stop_at_branch_point: bool = True) -> Branch:
         """Continue the branch through ``orb`` in both directions (or along ``tangent0``)."""
         br = Branch(name, orb.sym, orb.m, origin=origin)

@@ -25,8 +25,8 @@ The mirror symmetry :math:`y \to -y` of the belt problem holds only for laws odd
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -59,7 +59,7 @@ class CurvatureLaw:
         return self.evaluate(r, phi)[0]
 
     def evaluate(self, r, phi):
-        """kappa and its partial derivatives (kappa, dkappa/dr, dkappa/dphi) at arrays."""
+        """Kappa and its partial derivatives (kappa, dkappa/dr, dkappa/dphi) at arrays."""
         from solver.gm import kernels
         r, phi = np.broadcast_arrays(np.asarray(r, float), np.asarray(phi, float))
         out = np.empty((3,) + r.shape)
@@ -118,9 +118,11 @@ def fit_table(r, phi, kappa, exponents=(0.5, 1.5, 2.5, 3.5), n_four: int = 12,
         rp = r ** pi
         for n in range(n_four + 1):
             if not odd:
-                cols.append(rp * np.cos(n * phi)); slots.append(("a", i, n))
+                cols.append(rp * np.cos(n * phi))
+                slots.append(("a", i, n))
             if n > 0:
-                cols.append(rp * np.sin(n * phi)); slots.append(("b", i, n))
+                cols.append(rp * np.sin(n * phi))
+                slots.append(("b", i, n))
     B = np.column_stack(cols)
     if B.shape[1] > r.size:
         raise ValueError(f"fit_table: {r.size} samples for {B.shape[1]} coefficients")
@@ -134,7 +136,7 @@ def fit_table(r, phi, kappa, exponents=(0.5, 1.5, 2.5, 3.5), n_four: int = 12,
 
 
 def fit_function(func: Callable, r_max: float = 2.5, n_r: int = 40, n_phi: int = 64,
-                 name: Optional[str] = None, **kw) -> CurvatureLaw:
+                 name: str | None = None, **kw) -> CurvatureLaw:
     """Fit a :func:`series_law` to a vectorised Python callable ``func(r, phi)``.
 
     The callable is sampled on a tensor grid 0 < r <= r_max, 0 <= phi < 2 pi; the fit

@@ -253,7 +253,7 @@ def integrate(u0, v, h, nsteps, code, kp, ysec, events, traj):
             f0[:] = k1
             rhs(un, v, code, kp, f1)
             t = g0 / (g0 - g1)
-            for it in range(8):
+            for _ in range(8):
                 # cubic Hermite basis on [0, 1]
                 t2 = t * t
                 t3 = t2 * t

@@ -68,7 +68,7 @@ class GM:
     def __post_init__(self):
         object.__setattr__(self, "v", check_v(self.v))
 
-    def with_v(self, v: float) -> "GM":
+    def with_v(self, v: float) -> GM:
         """The same model at another v."""
         return GM(v, self.law)
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Optional
 
 import numpy as np
 
@@ -75,7 +74,7 @@ class Orbit:
 
     # -- Floquet ---------------------------------------------------------------------
     @property
-    def half_map(self) -> Optional[np.ndarray]:
+    def half_map(self) -> np.ndarray | None:
         """H = R dPhi_{T/2}/du0 for a symmetric orbit (None otherwise)."""
         return MIRROR @ self.Y if self.sym else None
 
@@ -98,7 +97,7 @@ class Orbit:
         return nontrivial_eigs(self.monodromy)
 
     @property
-    def half_multipliers(self) -> Optional[np.ndarray]:
+    def half_multipliers(self) -> np.ndarray | None:
         """The two nontrivial eigenvalues of the half-period map (symmetric orbits)."""
         return nontrivial_eigs(self.half_map) if self.sym else None
 
@@ -129,7 +128,7 @@ def nontrivial_eigs(A: np.ndarray) -> np.ndarray:
     return e[np.argsort(-np.abs(e))]
 
 
-def flow(model: GM, u0, T: float, N, v: Optional[float] = None, traj=None) -> np.ndarray:
+def flow(model: GM, u0, T: float, N, v: float | None = None, traj=None) -> np.ndarray:
     """The 18-vector of :func:`solver.gm.kernels.flow_var_mesh` over [0, T].
 
     ``N`` is a number of uniform steps or a mesh (array of steps in tau summing to 1).
@@ -208,7 +207,7 @@ def mesh_steps(T: float, sym: bool, h: float = H_SHOOT) -> int:
 
 
 def refine(model: GM, u0, T: float, sym: bool, m: int, *, h: float = H_SHOOT,
-           tol: float = 1e-11, maxit: int = 25, N: Optional[int] = None) -> Orbit:
+           tol: float = 1e-11, maxit: int = 25, N: int | None = None) -> Orbit:
     """Newton shooting for a periodic orbit at fixed v from a guess (u0, T).
 
     Raises:
@@ -344,7 +343,7 @@ def _cross_defect(a, b) -> float:
     return max(abs(a[1] - b[1]), abs(a[2] - b[2]), abs(dth))
 
 
-def detect_symmetry(model: GM, orb: "Orbit", h: float = H_SHOOT, tol: float = 1e-11):
+def detect_symmetry(model: GM, orb: Orbit, h: float = H_SHOOT, tol: float = 1e-11):
     """Re-solve a winding-0 orbit in the mirror-symmetric formulation if it is symmetric.
 
     The half-period image of the start point is looked for on the sampled orbit; if some
@@ -378,8 +377,8 @@ def detect_symmetry(model: GM, orb: "Orbit", h: float = H_SHOOT, tol: float = 1e
     return so
 
 
-def find_orbit(model: GM, u_start, *, symmetric: Optional[bool] = None, h: float = H_SHOOT,
-               settle_kw: Optional[dict] = None, tol: float = 1e-11, loose: float = 2e-3,
+def find_orbit(model: GM, u_start, *, symmetric: bool | None = None, h: float = H_SHOOT,
+               settle_kw: dict | None = None, tol: float = 1e-11, loose: float = 2e-3,
                s_max: float = 6000.0):
     """Settle from ``u_start`` onto an attracting orbit and refine it.
 
@@ -466,7 +465,7 @@ def orbit_trajectory(model: GM, orb: Orbit, n_periods: int = 1, points_per_perio
     return s, traj
 
 
-def name_orbit(model: GM, orb: Optional[Orbit], points_per_period: int = 600,
+def name_orbit(model: GM, orb: Orbit | None, points_per_period: int = 600,
                crossings: bool = True):
     """Classify an orbit (None = straight); returns (pattern, Signature or None).
 

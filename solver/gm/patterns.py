@@ -57,6 +57,7 @@ class Signature:
     rmin: float = float("nan")
 
     def as_dict(self) -> dict:
+        """The signature as a JSON-ready dict."""
         return dict(winding=self.winding, symmetric=self.symmetric, loops=self.loops,
                     oscillations=self.oscillations, amplitude=self.amplitude,
                     crossings=self.crossings, rmin=self.rmin)

@@ -84,7 +84,7 @@ def _cross(a, b):
 
 
 def _skew(a):
-    """[a]_x with shape (3, 3, m): _skew(a)[:, :, k] @ b = a_k x b."""
+    """The cross-product matrices of the columns of ``a``, shape (3, 3, m): ``[:, :, k] @ b = a_k x b``."""
     z = np.zeros_like(a[0])
     return np.array([[z, -a[2], a[1]],
                      [a[2], z, -a[0]],
@@ -162,7 +162,7 @@ def rhs_jac(sigma, Y, p, thread: Thread):
     m = Y.shape[1]
     x, d, U, N, M = Y[IX], Y[ID], Y[IU], Y[IN], Y[IM]
     F, k = _rates(Y, Omega, thread)
-    A, wr, dd, dU, Md, c = k["A"], k["wr"], k["dd"], k["dU"], k["Md"], k["c"]
+    wr, dd, dU, Md, c = k["wr"], k["dd"], k["dU"], k["Md"], k["c"]
     J = np.zeros((NSTATE, NSTATE, m))
     Jp = np.zeros((NSTATE, NPARAM, m))
     eye = np.eye(3)[:, :, None]
@@ -244,9 +244,9 @@ def bc_jac(ya, yb, p, thread: Thread):
 # the crude guess
 
 def free_fall_speed(L: float, U0: float) -> float:
-    """End speed U_L of the tension-free vertical thread of length L (physics notes, section 4).
+    r"""End speed U_L of the tension-free vertical thread of length L (physics notes, section 4).
 
-    Solves :math:`L = \\sqrt{6U_L}\\,(\\pi/2 - \\arcsin\\sqrt{U_0/U_L})` for :math:`U_L > U_0`.
+    Solves :math:`L = \sqrt{6U_L}\,(\pi/2 - \arcsin\sqrt{U_0/U_L})` for :math:`U_L > U_0`.
     """
     if L <= 0 or U0 <= 0:
         raise ValueError(f"need L > 0 and U0 > 0, got L={L}, U0={U0}")
@@ -268,10 +268,10 @@ def _free_fall_profile(s, U0: float, U_L: float):
 
 
 def coil_estimates(thread: Thread, c_omega: float = 0.48):
-    """Rough (Omega, R, U_1) of the coil from the gravitational-regime scaling.
+    r"""Rough (Omega, R, U_1) of the coil from the gravitational-regime scaling.
 
-    :math:`U_1` is the free-fall speed over the height H, :math:`a_1 = \\sqrt{Q/(\\pi U_1)}`
-    and :math:`\\Omega = c_\\Omega (Q^3/a_1^8)^{1/4}` (Ribe 2004), :math:`R = U_1/\\Omega`.
+    :math:`U_1` is the free-fall speed over the height H, :math:`a_1 = \sqrt{Q/(\pi U_1)}`
+    and :math:`\Omega = c_\Omega (Q^3/a_1^8)^{1/4}` (Ribe 2004), :math:`R = U_1/\Omega`.
     The prefactor ``c_omega`` was fitted to converged solutions (see docs/bvp_reference.md).
     """
     U1 = free_fall_speed(thread.H, thread.U0)
@@ -286,24 +286,24 @@ def _smootherstep(u):
 
 def crude_guess(thread: Thread, sigma=None, R=None, Omega=None, heel_turns: float = 0.5,
                 n_dense: int = 4001):
-    """A starting point (Y, p) for :func:`solve`: a vertical stem with a helical heel.
+    r"""A starting point (Y, p) for :func:`solve`: a vertical stem with a helical heel.
 
     Shape (rotating frame, contact at (R, 0, 0), laid clockwise seen from above):
 
     * heel, the last arc length ``l_h = 2 pi R heel_turns``: tangent
-      :math:`d = -\\cos\\theta\\,e_z - \\sin\\theta\\,e_\\phi(\\phi)` with the tilt
-      :math:`\\theta = (\\pi/2)(3t^2 - 2t^3)` going from vertical to horizontal
-      (:math:`t = 0 \\to 1`) and the azimuth :math:`\\phi = (L - s)/R`, so the heel ends
+      :math:`d = -\cos\theta\,e_z - \sin\theta\,e_\phi(\phi)` with the tilt
+      :math:`\theta = (\pi/2)(3t^2 - 2t^3)` going from vertical to horizontal
+      (:math:`t = 0 \to 1`) and the azimuth :math:`\phi = (L - s)/R`, so the heel ends
       tangent to the coil circle with curvature 1/R in the horizontal plane;
     * stem: from the nozzle (0, 0, H) down to the top of the heel, with the horizontal
       offset blended in by a smootherstep (zero slope and curvature at both ends, so
-      :math:`\\omega(0) = 0` and the stem joins the heel with a vertical tangent).
+      :math:`\omega(0) = 0` and the stem joins the heel with a vertical tangent).
 
     Fields: U is the tension-free vertical solution (physics notes, section 4) for the
-    total length L, with end speed :math:`U_L`; :math:`\\Omega = U_L/R` (no-slip). Then
-    :math:`\\omega = \\Omega(e_z - d_z d) + U d\\times d'` (zero at both ends, as the glued
-    BCs require), :math:`M = 3I\\omega'_\\perp + J(\\omega'\\cdot d)d` and
-    :math:`N = 3AU'd + d\\times M'` follow by differentiating on a dense mesh.
+    total length L, with end speed :math:`U_L`; :math:`\Omega = U_L/R` (no-slip). Then
+    :math:`\omega = \Omega(e_z - d_z d) + U d\times d'` (zero at both ends, as the glued
+    BCs require), :math:`M = 3I\omega'_\perp + J(\omega'\cdot d)d` and
+    :math:`N = 3AU'd + d\times M'` follow by differentiating on a dense mesh.
 
     Args:
         thread: the parameters.
@@ -370,7 +370,7 @@ def crude_guess(thread: Thread, sigma=None, R=None, Omega=None, heel_turns: floa
 
 
 def default_mesh(n: int, heel: float = 0.15):
-    """n points on [0, 1], half of them uniform on the heel [1 - heel, 1], half on the stem.
+    """N points on [0, 1], half of them uniform on the heel [1 - heel, 1], half on the stem.
 
     (A power-law grading toward sigma = 1 would make the last intervals so small that
     solve_bvp's residual estimate there is swamped by round-off and its refinement runs away.)
@@ -810,10 +810,10 @@ def _report(heights=(0.5, 0.8, 1.0, 1.4), tol=1e-8, dH=0.1, coarse=51):
     for H in heights:
         th = Thread(H=H, a0=a0, U0=U0)
         ref = sols["glued", H]
-        t_crude, r = _timed(lambda: solve(th, tol=1e-6))
-        t_warm, _ = _timed(lambda: solve(th, guess=ref, nodes=coarse, tol=1e-6, continuation=False))
-        t_step, _ = _timed(lambda: solve(th.with_(H=H + dH), guess=ref, nodes=coarse, tol=1e-6,
-                                         continuation=False))
+        t_crude, r = _timed(lambda th=th: solve(th, tol=1e-6))
+        t_warm, _ = _timed(lambda th=th, ref=ref: solve(th, guess=ref, nodes=coarse, tol=1e-6, continuation=False))
+        t_step, _ = _timed(lambda th=th, ref=ref, H=H: solve(th.with_(H=H + dH), guess=ref, nodes=coarse,
+                                                             tol=1e-6, continuation=False))
         print(f"| {H} | {t_crude:.3f} | {t_warm:.3f} | {t_step:.3f} | {r.nodes} |")
 
 

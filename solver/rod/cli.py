@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
 from solver.rod.model import CONTACT_MODELS, Thread
@@ -26,18 +25,18 @@ class ThreadParams:
     H: float = param(0.8, "fall height (nozzle to plate)", LEN, range=POSITIVE)
     a0: float = param(0.03, "nozzle radius", LEN, range=POSITIVE)
     U0: float = param(0.003, "exit speed at the nozzle", SPEED, range=POSITIVE)
-    Q: Optional[float] = param(None, "flow rate (overrides U0: U0 = Q/(pi a0^2))", "l^3/tau",
+    Q: float | None = param(None, "flow rate (overrides U0: U0 = Q/(pi a0^2))", "l^3/tau",
                                range=POSITIVE, optional=True)
     gamma: float = param(0.0, "surface tension (0: term not assembled)", "rho nu^(4/3) g^(1/3)",
                          range=NONNEGATIVE)
     inertia: bool = param(False, "assemble the inertia term (rotating-frame acceleration)")
     contact: str = param("glued", "contact model: glued (u=0, omega=0) or moment_free (u=0, M=0)",
                          choices=CONTACT_MODELS)
-    nu: Optional[float] = param(None, "kinematic viscosity (SI input)", "m^2/s", range=POSITIVE, optional=True)
+    nu: float | None = param(None, "kinematic viscosity (SI input)", "m^2/s", range=POSITIVE, optional=True)
     g: float = param(9.81, "gravity (SI input)", "m/s^2", range=POSITIVE)
-    H_si: Optional[float] = param(None, "fall height (SI input)", "m", range=POSITIVE, optional=True)
-    a0_si: Optional[float] = param(None, "nozzle radius (SI input)", "m", range=POSITIVE, optional=True)
-    Q_si: Optional[float] = param(None, "flow rate (SI input)", "m^3/s", range=POSITIVE, optional=True)
+    H_si: float | None = param(None, "fall height (SI input)", "m", range=POSITIVE, optional=True)
+    a0_si: float | None = param(None, "nozzle radius (SI input)", "m", range=POSITIVE, optional=True)
+    Q_si: float | None = param(None, "flow rate (SI input)", "m^3/s", range=POSITIVE, optional=True)
     gamma_si: float = param(0.0, "surface tension (SI input)", "N/m", range=NONNEGATIVE)
     rho: float = param(1000.0, "density (SI input, only with gamma_si)", "kg/m^3", range=POSITIVE)
 
@@ -48,8 +47,10 @@ class DiscParams:
 
     cells: int = param(80, "number of cells on the arc length", range=Range(2, 1e6, False, False))
     degree: int = param(3, "Lagrange degree k of every field (nodal order 2k)", range=Range(1, 6, False, False))
-    grading: float = param(8.0, "mesh refinement factor at the contact (0 = uniform)", range=Range(0, 1e3, False, False))
-    grading_width: float = param(0.15, "width of the refined zone, fraction of the length", range=Range(0, 1, True, False))
+    grading: float = param(8.0, "mesh refinement factor at the contact (0 = uniform)",
+                           range=Range(0, 1e3, False, False))
+    grading_width: float = param(0.15, "width of the refined zone, fraction of the length",
+                                 range=Range(0, 1, True, False))
     grading_nozzle: float = param(4.0, "mesh refinement factor at the nozzle, where the thread accelerates (0 = none)",
                                   range=Range(0, 1e3, False, False))
     grading_nozzle_width: float = param(0.1, "width of the nozzle's refined zone, fraction of the length",

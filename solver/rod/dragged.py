@@ -263,8 +263,11 @@ class DraggedThread(SteadyCoiling):
         return res
 
     def solve_from_scratch(self, V: float, max_steps: int = 200) -> DraggedResult:
-        """Crude guess at the free-fall speed of a vertical thread of length H, Newton, then
-        natural continuation in V to ``V`` (see :func:`solve_dragged`)."""
+        """Solve at V from the crude guess.
+
+        Crude guess at the free-fall speed of a vertical thread of length H, Newton, then
+        natural continuation in V to ``V`` (see :func:`solve_dragged`).
+        """
         check_belt_speed(V)
         self.set_V(exact.free_fall_speed(self.thread.H, self.thread.U0))
         _first_solve(self)
@@ -399,7 +402,7 @@ def _scales(thread: Thread, V: float):
 
 
 def solve_dragged(thread: Thread, V: float, disc: Discretisation | None = None,
-                  petsc_options=None, start: "DraggedThread | None" = None,
+                  petsc_options=None, start: DraggedThread | None = None,
                   max_steps: int = 200) -> tuple[DraggedThread, DraggedResult]:
     """Solve the dragged thread at belt speed ``V``.
 

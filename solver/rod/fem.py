@@ -20,7 +20,7 @@ the others one contact condition :math:`g_j = 0` at :math:`\sigma = 1` (set
 """
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -176,9 +176,6 @@ class FirstOrderBVP:
             (sigma, {name: array}) with the cells' shared end points not repeated;
             vector expressions give arrays of shape (m, dim).
         """
-        import ufl
-        from dolfinx import fem
-
         m = points_per_cell or (self.degree + 1)
         X = np.linspace(0.0, 1.0, m).reshape(-1, 1)
         ncell = self.mesh.topology.index_map(1).size_local

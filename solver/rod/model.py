@@ -84,6 +84,6 @@ class Thread:
         """Whether ``term`` is assembled."""
         return term in self.terms
 
-    def with_(self, **kw) -> "Thread":
+    def with_(self, **kw) -> Thread:
         """A copy with some fields changed."""
         return replace(self, **kw)

@@ -573,7 +573,7 @@ class QuasiStaticStepper:
         self.steady = b.u.x.array.copy()
 
     def perturb(self, amplitude: float, vector: np.ndarray | None = None) -> None:
-        """Add an out-of-plane perturbation to the steady state.
+        r"""Add an out-of-plane perturbation to the steady state.
 
         Without ``vector``: a smooth generic one, a lateral tilt of the tangent
         :math:`\delta d_y = \sigma^2` with :math:`\delta y = L\sigma^3/3` (zero at the nozzle), scaled

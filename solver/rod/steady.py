@@ -183,7 +183,7 @@ class SteadyCoiling:
         """The live PETSc solution vector."""
         return self.bvp.u.vector
 
-    def accept(self, info) -> "SteadyResult":
+    def accept(self, info) -> SteadyResult:
         """Result of a converged state; raises SolveError if it is not physical."""
         res = self._result(info)
         bad = self._check_physical(res)

@@ -46,7 +46,10 @@ def twist(R):
 
 
 def inertia(R):
-    r"""Rate of change of momentum, rotating frame: :math:`A[UU'd + U^2 d' + 2\Omega U e_z\times d + \Omega^2 e_z\times(e_z\times x)]`."""
+    r"""Rate of change of momentum in the rotating frame.
+
+    :math:`A[UU'd + U^2 d' + 2\Omega U e_z\times d + \Omega^2 e_z\times(e_z\times x)]`.
+    """
     import ufl
     acc = (R.U * R.dU * R.d + R.U**2 * R.dd + 2.0 * R.Om * R.U * ufl.cross(R.ez, R.d)
            + R.Om**2 * ufl.cross(R.ez, ufl.cross(R.ez, R.x)))

@@ -32,7 +32,8 @@ import numpy as np
 from solver.results import write_csv
 from solver.rod.dragged import solve_dragged
 from solver.rod.model import Thread
-from solver.rod.stability import MeanderStability, onset
+from solver.rod.onset import onset
+from solver.rod.stability import MeanderStability
 from solver.rod.steady import Discretisation, SteadyCoiling, solve_robust
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -77,21 +77,33 @@ def _row(r, U_c):
             r.L, r.U_contact, r.a_contact, r.newton_iterations, r.power_balance.get("relative_error", np.nan)]
 
 
-def crossings(V, f):
-    """Linear-interpolated V where ``f`` changes sign along the branch."""
-    V, f = np.asarray(V), np.asarray(f)
+def crossings(fixed, pts, f) -> list[float]:
+    """The belt speeds where ``f(result)`` changes sign along the branch, located by Brent.
+
+    Each sign change between two branch points is refined by solves at fixed V started from
+    the nearer point (:func:`solver.rod.dragged.locate_crossing`), so the speeds do not
+    depend on where the continuation put its points.
+    """
+    from solver.rod.dragged import locate_crossing
+
+    vals = np.array([f(b.result) for b in pts])
     out = []
-    for k in np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)[0]:
-        out.append(float(V[k] - f[k] * (V[k + 1] - V[k]) / (f[k + 1] - f[k])))
+    nv = len(fixed.bvp.names)
+    for k in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[0]:
+        fixed.bvp.set_nodal(pts[k].state[:, :nv])
+        fixed.set_V(pts[k].V)
+        fixed.solve()
+        out.append(locate_crossing(fixed, f, pts[k].V, pts[k + 1].V))
     return out
 
 
 def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
-    """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.stability.simulate`)."""
+    """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.belt.simulate`)."""
     speeds = _speeds(p.meanders_at)
     if not speeds:
         return []
-    from solver.rod.stability import MeanderStability, simulate
+    from solver.rod.belt import simulate
+    from solver.rod.stability import MeanderStability
     stab = MeanderStability(th, disc, ctx.petsc_options)
     dt = 2 * np.pi / (sres.Omega_c * 40)
     res = []
@@ -170,6 +182,8 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
         write_columns(out / "profiles" / f"V_over_Uc_{v:g}.csv", prof)
         profiles.append((Vt, prof))
     write_columns(out / "profiles" / "steady_coiling.csv", steady_prof)
+    tension_changes = crossings(fixed, pts, lambda r: r.tension_contact)
+    heel_appears = crossings(fixed, pts, lambda r: r.heel_angle - 1e-3)
     meanders = _meanders(p, th, disc, ctx, sres, steady_prof, out)
     # a(z) of each dragged profile against steady coiling, at the same heights
     za = np.linspace(0.05 * th.H, 0.95 * th.H, 50)
@@ -181,8 +195,8 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
         "points": len(rows), "V_first": float(V[0]), "V_last": float(V[-1]), "V_min_reached": reached,
         "reached_V_min": bool(reached <= p.V_min_over_Uc * U_c * (1 + 1e-9)),
         "folds_V": folds, "folds_V_over_U_c": [f / U_c for f in folds],
-        "tension_sign_change_V_over_U_c": [c / U_c for c in crossings(V, data["tension_contact"])],
-        "backward_heel_appears_V_over_U_c": [c / U_c for c in crossings(V, data["heel_angle"] - 1e-3)],
+        "tension_sign_change_V_over_U_c": [c / U_c for c in tension_changes],
+        "backward_heel_appears_V_over_U_c": [c / U_c for c in heel_appears],
         "a_of_z_max_relative_deviation_from_coiling": a_dev,
         "power_relative_error_max": float(np.nanmax(data["power_relative_error"])),
         "meanders": [{k: v for k, v in m.items() if k != "profile"} for m in meanders],

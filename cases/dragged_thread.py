@@ -66,10 +66,8 @@ def belt_speed(p) -> float:
 
 def steady_coiling_reference(th, disc, petsc_options):
     """U_c, Omega_c, R_c and the a(z) profile of steady coiling at the same thread."""
-    from solver.rod.steady import SteadyCoiling, solve_robust
-    prob = SteadyCoiling(th.with_(contact="glued"), disc, petsc_options)
-    res, _ = solve_robust(prob)
-    return res, prob.profiles()
+    from solver.rod.steady import coiling_reference
+    return coiling_reference(th, disc, petsc_options)
 
 
 def run(p: DraggedParams, ctx: registry.RunContext) -> dict:

@@ -30,7 +30,6 @@ import numpy as np
 
 from cases.dragged_thread import H_RANGE, check_dragged_params, steady_coiling_reference
 from solver import registry
-from solver.errors import SolveError
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_columns, write_csv, write_json
 from solver.rod.cli import LEN, DiscParams, ThreadParams, disc_from, thread_from
@@ -63,65 +62,11 @@ def _check(p: MeanderOnsetParams) -> None:
                              f"{p.V_hi_over_Uc} and {p.V_lo_over_Uc}")
 
 
-def compute_onset(th, disc, petsc_options, p, U_c: float, stab=None, progress=None, Omega_c: float | None = None):
-    """The onset for one thread: (Onset, MeanderStability)."""
-    from solver.rod.stability import MeanderStability, onset
-
-    if stab is None:
-        stab = MeanderStability(th, disc, petsc_options, nev=p.nev, target=p.target)
-    else:
-        stab.set_thread(th)
-    if Omega_c is not None:
-        # the meanders' frequency is near Omega_c: make sure the eigen-solves reach well past it
-        stab.min_radius = 2.0 * Omega_c
-    o = onset(stab, p.V_hi_over_Uc * U_c, p.V_lo_over_Uc * U_c, points=p.scan_points, tol=p.tol,
-              progress=progress)
-    if not o.found:
-        raise SolveError(f"no onset found: the leading out-of-plane pair stays "
-                         f"{'stable' if all(np.real(s['lead_out_osc']) < 0 for s in o.scan) else 'unstable'} for "
-                         f"{p.V_lo_over_Uc:g} <= V/U_c <= {p.V_hi_over_Uc:g} (H={th.H:g}); widen the scan")
-    return o, stab
-
-
-def time_check(stab, V_c: float, Omega_c: float, margin: float = 0.03, periods: float = 5.0,
-               steps_per_period: int = 60) -> dict:
-    """Backward-Euler runs of a generic small out-of-plane perturbation just below and above V_c.
-
-    The late-time rate of the contact's lateral position (linear prediction fit) is compared
-    with the backward-Euler images of the out-of-plane eigenvalues (the nearest is reported):
-    growth below V_c and decay above confirm the onset independently of the eigen-solver.
-    """
-    from solver.rod.stability import QuasiStaticStepper, backward_euler_image, fit_rate
-
-    dt = 2 * np.pi / (Omega_c * steps_per_period)
-    steps = int(periods * steps_per_period)
-    runs = []
-    for f in (1 - margin, 1 + margin):
-        stab.steady_solve(f * V_c)
-        sp = stab.spectrum()
-        lam = sp.leading("out", oscillatory=True)
-        ts = QuasiStaticStepper(stab, dt)
-        ts.perturb(1e-6)
-        t, y = ts.run(steps)
-        n = len(t) // 2
-        fit = fit_rate(t[n:], y[n:])
-        # the eigenvalue whose backward-Euler image the late-time series follows
-        images = [backward_euler_image(mu, dt) for mu in sp.out]
-        k = int(np.argmin([abs(im - fit) for im in images]))
-        pred = images[k]
-        runs.append({"V_over_V_c": f, "V": f * V_c, "dt": dt, "steps": steps,
-                     "fitted_rate": [fit.real, fit.imag], "predicted_rate": [pred.real, pred.imag],
-                     "matched_eigenvalue": [sp.out[k].real, abs(sp.out[k].imag)],
-                     "leading_oscillatory_eigenvalue": [lam.real, lam.imag],
-                     "fit_relative_error": abs(images[k] - fit) / abs(fit),
-                     "amplitude_ratio": float(np.max(np.abs(y[-n // 2:])) / np.max(np.abs(y[: n // 2])))})
-        stab.bvp.u.x.array[:] = ts.steady
-    ok = runs[0]["fitted_rate"][0] > 0 > runs[1]["fitted_rate"][0]
-    return {"runs": runs, "confirms_onset": bool(ok)}
-
-
 def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
     """Steady coiling for U_c and Omega_c, the V scan, V_c, and the spectrum and mode at V_c."""
+    from solver.rod.onset import compute_onset, time_check
+    from solver.rod.stability import MeanderStability
+
     th, record = thread_from(p)
     disc = disc_from(p)
     t0 = time.perf_counter()
@@ -132,8 +77,9 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
     if ctx.progress:
         from tqdm import tqdm
         bar = tqdm(desc="V scan", unit="solve", leave=False)
-    o, stab = compute_onset(th, disc, ctx.petsc_options, p, U_c, Omega_c=Om_c,
-                            progress=(lambda V, lam: bar.update(1)) if bar is not None else None)
+    stab = MeanderStability(th, disc, ctx.petsc_options, nev=p.nev, target=p.target)
+    o = compute_onset(stab, U_c, p.V_hi_over_Uc, p.V_lo_over_Uc, p.scan_points, p.tol, Omega_c=Om_c,
+                      progress=(lambda V, lam: bar.update(1)) if bar is not None else None)
     if bar is not None:
         bar.close()
     # the spectrum and the mode at V_c, and the slope of the growth rate there

@@ -73,9 +73,10 @@ def heights(p: OnsetMapParams) -> np.ndarray:
 
 def compute_heights(params: dict, Hs: list, worker: int, petsc_options: dict | None = None) -> list:
     """Rows of the map for the heights ``Hs``: one steady-coiling and one onset problem reused."""
-    from cases.meander_onset import compute_onset
     from solver.rod import exact
     from solver.rod.cli import disc_from, thread_from
+    from solver.rod.onset import compute_onset
+    from solver.rod.stability import MeanderStability
     from solver.rod.steady import SteadyCoiling, solve_robust
 
     p = OnsetMapParams(**params)
@@ -92,8 +93,12 @@ def compute_heights(params: dict, Hs: list, worker: int, petsc_options: dict | N
             else:
                 coil.set_thread(th)
             sres, _ = solve_robust(coil)
-            o, stab = compute_onset(th, disc, petsc_options, pH, sres.U_c, stab=stab,
-                                     Omega_c=sres.Omega_c)
+            if stab is None:
+                stab = MeanderStability(th, disc, petsc_options, nev=p.nev, target=p.target)
+            else:
+                stab.set_thread(th)
+            o = compute_onset(stab, sres.U_c, p.V_hi_over_Uc, p.V_lo_over_Uc, p.scan_points, p.tol,
+                              Omega_c=sres.Omega_c)
             rows.append({"H": float(H), "U_c": sres.U_c, "Omega_c": sres.Omega_c, "R_c": sres.R_c,
                          "free_fall_speed": exact.free_fall_speed(H, th.U0), "V_c": o.V_c,
                          "V_c_over_U_c": o.V_c / sres.U_c, "omega_c": o.omega_c,

@@ -35,14 +35,20 @@ class SteadyCoilingParams(ThreadParams, DiscParams):
     plots: bool = param(True, "write the PNG pictures")
 
 
+#: How the returned coil is chosen where several coexist (with inertia).
+STATE_SELECTION = ("the coil connected to the inertia-free coil of the same thread: solved without inertia, then "
+                   "the inertia factor continued from 0 to 1 by pseudo-arclength, first arrival at 1 "
+                   "(uc_curve --inertia gives every coexisting coil of the H-branch)")
+
 TERMS = ("gravity", "stretching", "bending", "twist", "inertia (optional)", "surface_tension (optional)")
 
 
 def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     """Solve, report and write the results folder."""
+    from solver.errors import SolveError
     from solver.rod import exact
     from solver.rod.output import write_profile, write_thread_fields
-    from solver.rod.steady import SteadyCoiling, solve_robust
+    from solver.rod.steady import SteadyCoiling, other_contact, solve_robust
 
     th, record = thread_from(p)
     t0 = time.perf_counter()
@@ -65,13 +71,22 @@ def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     if res.power_balance["relative_error"] > 1e-6:
         summary["warning"] = (f"power identity off by {res.power_balance['relative_error']:.1e}: the mesh "
                               "under-resolves this thread; raise --cells or --degree")
+    if th.has("inertia"):
+        summary["state_selection"] = STATE_SELECTION
     if p.compare_contact:
+        # the other contact model on the SAME coil: continued from this one in the contact blend
         other = "moment_free" if th.contact == "glued" else "glued"
-        prob2 = SteadyCoiling(th.with_(contact=other), disc_from(p), ctx.petsc_options)
-        r2, _ = solve_robust(prob2)
-        summary["other_contact"] = {"contact": other, "Omega_c": r2.Omega_c, "R_c": r2.R_c, "U_c": r2.U_c,
-                                    "L": r2.L, "kappa_contact": r2.kappa_contact,
-                                    "U_c_relative_change": (r2.U_c - res.U_c) / res.U_c}
+        try:
+            r2 = other_contact(prob, other)
+        except SolveError as e:
+            # the comparison is secondary: report its failure and keep the main result
+            log.warning("contact comparison failed: %s", e)
+            summary["other_contact"] = {"contact": other, "error": str(e)}
+        else:
+            summary["other_contact"] = {"contact": other, "Omega_c": r2.Omega_c, "R_c": r2.R_c, "U_c": r2.U_c,
+                                        "L": r2.L, "kappa_contact": r2.kappa_contact,
+                                        "U_c_relative_change": (r2.U_c - res.U_c) / res.U_c,
+                                        "route": "continuation in the contact blend from the main coil"}
     out = ctx.out
     write_json(out / "params.json", {**as_dict(p), **record})
     write_profile(out, prof)
@@ -104,7 +119,9 @@ def _report(s: dict) -> None:
     ]
     if "warning" in s:
         lines.append(f"  WARNING: {s['warning']}")
-    if "other_contact" in s:
+    if "other_contact" in s and "error" in s["other_contact"]:
+        lines.append(f"  {s['other_contact']['contact']} contact comparison failed: {s['other_contact']['error']}")
+    elif "other_contact" in s:
         o = s["other_contact"]
         lines.append(f"  {o['contact']} contact: U_c = {o['U_c']:.8g} ({100 * o['U_c_relative_change']:+.2f} %),"
                      f" Omega_c = {o['Omega_c']:.6g}, R_c = {o['R_c']:.6g}")

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver import registry
+from solver.errors import SolveError
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_csv, write_json
 from solver.rod.cli import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
@@ -84,6 +85,25 @@ class _Resume:
         write_json(self.dir / "meta.json", {"params": self.params, "rows": rows})
 
 
+def _locate_folds(arc, rows, states) -> list[dict]:
+    """Folds of the branch in H, located between the branch points around each turning point.
+
+    ``folds_in_H`` lists the branch point nearest each fold; here each fold is located by the
+    continuation engine (the extremum of H along the branch, Brent) to about 1e-12.
+    """
+    H = [r[0] for r in rows]
+    out = []
+    for i in range(1, len(H) - 1):
+        if (H[i] - H[i - 1]) * (H[i + 1] - H[i]) < 0 and i - 1 in states and i + 1 in states:
+            try:
+                Hf, r = arc.locate_fold(states[i - 1], H[i - 1], states[i + 1], H[i + 1])
+            except SolveError as e:
+                out.append({"H": float("nan"), "near_H": H[i], "error": str(e)})
+                continue
+            out.append({"H": Hf, "Omega_c": r.Omega_c, "U_c": r.U_c, "R_c": r.R_c})
+    return out
+
+
 def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
     """Sweep H, write the curve."""
     from tqdm import tqdm
@@ -108,11 +128,16 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
         rows = [_row(p.H_min, res, th.U0)]
         resume.save(rows, prob.bvp.values())
     use_arc = p.arclength or p.inertia
+    located = []
     bar = tqdm(total=p.points, initial=len(rows), disable=not ctx.progress, desc="uc_curve", unit="pt")
+
+    states = {len(rows) - 1: prob.vector().copy()}
 
     def record_point(H, r):
         rows.append(_row(H, r, prob.thread.U0))
         resume.save(rows, prob.bvp.values())
+        if use_arc:
+            states[len(rows) - 1] = prob.vector().copy()
         bar.update(1)
 
     if not use_arc:
@@ -132,6 +157,7 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
         arc.initial_tangent(direction)
         arc.run(20 * p.points, stop=lambda H: H >= p.H_max or H < p.H_min - 1e-12,
                 callback=lambda H, r: record_point(H, r))
+        located = _locate_folds(arc, rows, states)
     bar.close()
     t_sweep = time.perf_counter() - t1
     out = ctx.out
@@ -140,6 +166,7 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
     H = data["H"]
     folds = [float(H[i]) for i in range(1, len(H) - 1) if (H[i] - H[i - 1]) * (H[i + 1] - H[i]) < 0]
     summary = {"points": len(rows), "H_range": [float(H.min()), float(H.max())], "folds_in_H": folds,
+               "folds_located_H": located if use_arc else [],
                "method": "pseudo-arclength" if use_arc else "natural", "wall_time_s": t_sweep,
                "build_and_jit_s": t_build, "newton_iterations_total": int(data["newton_iterations"].sum()),
                "max_power_relative_error": float(np.nanmax(data["power_relative_error"])),
@@ -154,7 +181,8 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
                       f"a0={th.a0:.3g}, U0={th.U0:.3g}, terms: {', '.join(th.terms)}")
     print(f"uc_curve: {len(rows)} points, H in [{H.min():.4g}, {H.max():.4g}], {summary['method']},"
           f" {t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
-          f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}")
+          f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}"
+          + (" (located: " + ", ".join(f"{f['H']:.7g}" for f in located) + ")" if located else ""))
     return summary
 
 

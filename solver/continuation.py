@@ -16,8 +16,19 @@ Two methods:
   curves through folds in :math:`p`.
 
 A problem plugs in through a small adapter with ``get_param``, ``set_param``, ``vector``
-(the live PETSc solution vector), ``solver`` (an :class:`~solver.snes.SNESSolver`) and
-``accept(info)`` (turn a converged state into a result, raising if it is not physical).
+(the live PETSc solution vector), ``solver`` (an :class:`~solver.snes.SNESSolver`, whose
+public :meth:`~solver.snes.SNESSolver.residual` and :meth:`~solver.snes.SNESSolver.jacobian`
+the bordering uses) and ``accept(info)`` (turn a converged state into a result, raising if it
+is not physical); :meth:`solver.rod.problem.RodProblem.parameter` makes one for any
+parameter of a rod scene.
+
+On top of the two methods: :func:`continue_to` follows a branch by pseudo-arclength to the
+first point where the parameter reaches a value (through folds), and
+:meth:`Arclength.locate_fold` locates a fold (the turning point of the parameter) on the
+branch by a secant iteration on the parameter component of the tangent.
+
+A corrector step counts as converged only when its Newton update is small **and** the
+residual at the new point is below the solver's acceptance threshold.
 """
 from __future__ import annotations
 
@@ -54,11 +65,14 @@ class Continuable(Protocol):
 
 
 def natural_step(prob: Continuable, p_target: float, *, min_fraction: float = 1.0 / 256,
-                 on_substep: Callable | None = None, previous: tuple | None = None):
+                 on_substep: Callable | None = None, previous: tuple | None = None,
+                 max_step: float | None = None):
     """Move from the current converged state to ``p_target``, halving failed steps.
 
     ``previous = (p_prev, x_prev)``, a converged neighbour, turns the first try's initial
     guess into the secant extrapolation (fewer Newton iterations along a smooth curve).
+    ``max_step`` caps the parameter change of one step (the whole distance at once by
+    default); a step that converged in at most 4 Newton iterations doubles the next one.
 
     Returns:
         (result, number of Newton iterations spent).
@@ -68,7 +82,8 @@ def natural_step(prob: Continuable, p_target: float, *, min_fraction: float = 1.
             converged state and parameter are restored.
     """
     p0 = prob.get_param()
-    frac, done, total_its = 1.0, 0.0, 0
+    cap = 1.0 if max_step is None or p_target == p0 else min(1.0, max_step / abs(p_target - p0))
+    frac, done, total_its = cap, 0.0, 0
     last_err = None
     result = None
     while done < 1.0 - 1e-14:
@@ -103,7 +118,7 @@ def natural_step(prob: Continuable, p_target: float, *, min_fraction: float = 1.
         if on_substep is not None:
             on_substep(prob.get_param(), result)
         if info.iterations <= 4:
-            frac = min(1.0, 2.0 * f)
+            frac = min(cap, 2.0 * f)
     return result, total_its
 
 
@@ -146,6 +161,13 @@ class Arclength:
         self.ty = None
         self.tp = 0.0
 
+    def destroy(self) -> None:
+        """Free the PETSc objects of the bordering."""
+        for v in (self.F, self.Fp, self.z1, self.z2, self.ty):
+            if v is not None:
+                v.destroy()
+        self.ksp.destroy()
+
     def _configure(self):
         """(Re)configure the bordering KSP; options are removed again after reading them."""
         opts = PETSc.Options()
@@ -161,7 +183,7 @@ class Arclength:
         return self.opt.state_weight * a.dot(b) / self.n
 
     def _residual(self, x, out):
-        self.prob.solver._residual(None, x, out)
+        self.prob.solver.residual(x, out)
 
     def initial_tangent(self, direction: float = 1.0) -> None:
         """Tangent at the current point from a linear solve: J t_y = -F_p t_p."""
@@ -183,7 +205,7 @@ class Arclength:
         self._residual(x, self.F)
         self.Fp.axpy(-1.0, self.F)
         self.Fp.scale(1.0 / self.opt.fd_eps)
-        s._jacobian(None, x, s.A, s.A)
+        s.jacobian(x)
         # reset: a failed MUMPS factorisation otherwise leaves the PC failed for good
         self.ksp.reset()
         self._configure()
@@ -222,7 +244,11 @@ class Arclength:
                 if stepn < opt.tol * (1.0 + math.sqrt(self._dot(x, x))):
                     prob.set_param(p)
                     x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-                    res = prob.accept(_Info(it))
+                    self._residual(x, self.F)
+                    rnorm = float(self.F.norm())
+                    if not rnorm <= prob.solver.accept_atol:
+                        break           # a small step but not a small residual: not converged
+                    res = prob.accept(_Info(it, residual=rnorm))
                     # secant tangent for the next predictor
                     t = x.copy()
                     t.axpy(-1.0, x0)
@@ -238,6 +264,91 @@ class Arclength:
         prob.set_param(p0)
         raise SolveError(f"pseudo-arclength corrector failed from p={p0:.6g} with ds={ds:.3g}",
                          "DIVERGED_ARCLENGTH", float("nan"), opt.max_newton)
+
+    def tangent_at_current(self, towards=None) -> None:
+        """Set the tangent from a linear solve at the current converged point.
+
+        :math:`J t_y = -F_p t_p`, normalised; its orientation is that of ``towards``
+        (a state vector the branch heads for) when given, else :math:`t_p > 0`.
+        """
+        x = self.prob.vector()
+        self._assemble(x, self.prob.get_param())
+        self.ksp.solve(self.Fp, self.z2)
+        self.z2.scale(-1.0)
+        nrm = math.sqrt(self._dot(self.z2, self.z2) + 1.0)
+        sign = 1.0
+        if towards is not None:
+            d = _diff(towards, x)
+            sign = 1.0 if self._dot(self.z2, d) >= 0 else -1.0
+            d.destroy()
+        if self.ty is not None:
+            self.ty.destroy()
+        self.ty = self.z2.copy()
+        self.ty.scale(sign / nrm)
+        self.tp = sign / nrm
+
+    def locate_fold(self, x_a, p_a: float, x_b, p_b: float, rounds: int = 6, refine: float = 4.0):
+        r"""Locate a fold of the parameter between two converged branch points ``a`` and ``b``.
+
+        The turning point lies between them (the parameter rose and fell, or fell and rose).
+        Each round re-walks the branch from the last point before the turn with steps
+        ``refine`` times shorter (the ordinary predictor-corrector step, tangent from a
+        linear solve at the start), until the parameter turns again; after ``rounds`` rounds
+        the vertex of the parabola through the three points around the turn (in the
+        arclength of the walk) gives the parameter at the fold. The parameter error of the
+        extreme point falls as the square of the step, the parabola's as its cube.
+
+        Returns:
+            (parameter at the fold, the result at the extreme branch point). The live state
+            is left at ``b`` with the tangent it had.
+        """
+        prob = self.prob
+        ty_keep, tp_keep = self.ty.copy(), self.tp
+        d = _diff(x_b, x_a)
+        ds = math.sqrt(self._dot(d, d) + (p_b - p_a) ** 2) / refine
+        d.destroy()
+        start, p_start, target = x_a.copy(), p_a, x_b.copy()
+        res = None
+        p_fold = max(p_a, p_b)
+        try:
+            for _ in range(rounds):
+                start.copy(prob.vector())
+                prob.set_param(p_start)
+                self.tangent_at_current(towards=target)
+                pts = [(0.0, p_start, start.copy(), None)]
+                arc = 0.0
+                while True:
+                    r, _ = self.step(ds)
+                    arc += ds
+                    pts.append((arc, prob.get_param(), prob.vector().copy(), r))
+                    if len(pts) >= 3 and (pts[-1][1] - pts[-2][1]) * (pts[-2][1] - pts[-3][1]) < 0:
+                        break
+                    if len(pts) > 4 * refine + 8:
+                        raise SolveError("fold location: the parameter did not turn where the branch did",
+                                         "DIVERGED_FOLD")
+                (s0, q0, _, _), (s1, q1, _, r1), (s2, q2, _, _) = pts[-3], pts[-2], pts[-1]
+                # the vertex of the parabola through the three (arclength, parameter) points
+                den = (s0 - s1) * (s0 - s2) * (s1 - s2)
+                A = (s2 * (q1 - q0) + s1 * (q0 - q2) + s0 * (q2 - q1)) / den
+                B = (s2**2 * (q0 - q1) + s1**2 * (q2 - q0) + s0**2 * (q1 - q2)) / den
+                C = (s1 * s2 * (s1 - s2) * q0 + s2 * s0 * (s2 - s0) * q1 + s0 * s1 * (s0 - s1) * q2) / den
+                p_fold = C - B * B / (4 * A) if A != 0 else q1
+                res = r1 if r1 is not None else res
+                # next round: from the point two steps before the last one, toward the last
+                pts[-3][2].copy(start)
+                p_start = pts[-3][1]
+                prob.vector().copy(target)
+                for q in pts:
+                    q[2].destroy()
+                ds /= refine
+        finally:
+            start.destroy()
+            target.destroy()
+            x_b.copy(prob.vector())
+            prob.set_param(p_b)
+            self.ty.destroy()
+            self.ty, self.tp = ty_keep, tp_keep
+        return p_fold, res
 
     def run(self, n_steps: int, stop: Callable[[float], bool], callback: Callable | None = None):
         """Take up to ``n_steps`` steps, adapting ds, until ``stop(p)`` is true."""
@@ -260,6 +371,72 @@ class Arclength:
             if its <= 3:
                 ds = min(opt.ds_max, 1.5 * ds)
         return out
+
+
+def continue_to(prob: Continuable, p_target: float, options: ArclengthOptions | None = None,
+                max_steps: int = 2000):
+    """Follow the branch of the converged state of ``prob`` to the first point at ``p_target``.
+
+    Pseudo-arclength steps (through folds in the parameter) in the direction of the target;
+    once a step crosses the target value, a natural step from the last point before the
+    crossing lands on it exactly. On failure the starting state and parameter are restored.
+
+    Returns:
+        the result (``prob.accept``) at ``p_target``.
+
+    Raises:
+        SolveError: the branch turned away for good, or the steps fell below ``ds_min``.
+    """
+    p0 = prob.get_param()
+    if p0 == p_target:
+        info = prob.solver.solve()
+        return prob.accept(info)
+    start = prob.vector().copy()
+    arc = Arclength(prob, options)
+    direction = math.copysign(1.0, p_target - p0)
+    arc.initial_tangent(direction)
+    side = direction
+    last = [start.copy(), p0]
+    try:
+        ds = arc.opt.ds
+        for _ in range(max_steps):
+            try:
+                _, its = arc.step(ds)
+            except SolveError:
+                ds /= 2.0
+                if ds < arc.opt.ds_min:
+                    raise
+                continue
+            p = prob.get_param()
+            if (p - p_target) * side >= 0:
+                # crossed: back to the last point before the crossing, then a natural step
+                last[0].copy(prob.vector())
+                prob.set_param(last[1])
+                res, _ = natural_step(prob, p_target, min_fraction=1.0 / 1024)
+                return res
+            if abs(p - p0) > 10.0 * abs(p_target - p0):
+                raise SolveError(f"the branch turned away from {p_target:.6g} (parameter {p:.6g})",
+                                 "DIVERGED_BRANCH_TURNED")
+            prob.vector().copy(last[0])
+            last[1] = p
+            if its <= 3:
+                ds = min(arc.opt.ds_max, 1.5 * ds)
+        raise SolveError(f"the branch did not reach {p_target:.6g} in {max_steps} steps "
+                         f"(parameter {prob.get_param():.6g})", "DIVERGED_MAX_STEPS")
+    except SolveError:
+        start.copy(prob.vector())
+        prob.set_param(p0)
+        raise
+    finally:
+        start.destroy()
+        last[0].destroy()
+        arc.destroy()
+
+
+def _diff(a, b):
+    out = a.copy()
+    out.axpy(-1.0, b)
+    return out
 
 
 @dataclass

@@ -10,6 +10,13 @@ the same start, with MUMPS (which pivots), and the solver keeps MUMPS from then 
 A failed solve raises :class:`solver.errors.SolveError` with SNES's converged reason and the
 last residual norm, after restoring the last converged state into the solution function:
 the caller never sees a half-updated state.
+
+**What counts as converged.** SNES may stop on a small Newton step (``stol``) while the
+residual is still large (a stalled, not a converged, iteration: seen with a tiny exit speed,
+residual 7e-2 after a 1e-11 relative step). Every solve that SNES reports as converged is
+therefore checked: the final residual norm must be below ``accept_atol`` (default
+:data:`ACCEPT_ATOL` times the square root of the number of unknowns, the unknowns being
+O(1)-scaled). Otherwise the solve fails with reason ``DIVERGED_RESIDUAL_NOT_SMALL``.
 """
 from __future__ import annotations
 
@@ -24,6 +31,11 @@ from solver.errors import SolveError
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _count = itertools.count()
+
+#: Residual norm (per square root of the number of unknowns) below which a solve SNES
+#: reports as converged is accepted. The round-off floor of these O(1)-scaled residuals is
+#: about 1e-14 per unknown (measured 5e-11 for 4,338 unknowns), so 1e-9 leaves four decades.
+ACCEPT_ATOL = 1e-9
 
 
 @dataclass
@@ -69,14 +81,23 @@ class SNESSolver:
             the command line's global options are applied last and win).
     """
 
-    def __init__(self, F, J, u, bcs, options=None, global_options=None):
+    def __init__(self, F, J, u, bcs, options=None, global_options=None, accept_atol: float | None = None):
         from dolfinx.fem import petsc as fpetsc
+
+        from solver.errors import ParameterError
 
         self._fp = fpetsc
         self.F, self.J, self.u, self.bcs = F, J, u, bcs
-        self.b = fpetsc.create_vector(F)
-        self.A = fpetsc.create_matrix(J)
+        try:
+            self.b = fpetsc.create_vector(F)
+            self.A = fpetsc.create_matrix(J)
+        except (PETSc.Error, MemoryError) as e:
+            raise SolveError(f"could not allocate the Newton system ({e}); reduce --cells or --degree",
+                             "ALLOCATION_FAILED") from None
         self.x = self.u.vector.copy()
+        n = max(self.b.getSize(), 1)
+        self.accept_atol = ACCEPT_ATOL * n**0.5 if accept_atol is None else accept_atol
+        self._ParameterError = ParameterError
         merged = dict(DEFAULT_OPTIONS)
         # Termination: a relative Newton step below 1e-11 (stol; with quadratic convergence
         # the next error is far below any discretisation error), or a residual at the
@@ -106,13 +127,21 @@ class SNESSolver:
         self.snes.setOptionsPrefix(self.prefix)
         self.snes.setFunction(self._residual, self.b)
         self.snes.setJacobian(self._jacobian, self.A)
-        self.snes.setFromOptions()
-        self.snes.getKSP().setFromOptions()
-        # PETSc's options database holds at most 512 entries per process: once SNES has
-        # read its options, remove them, or a long sweep or test session of many solvers
-        # overflows it ("Number of options 512 < max number of options 512").
-        for k in merged:
-            opts.delValue(self.prefix + k)
+        try:
+            self.snes.setFromOptions()
+            self.snes.getKSP().setFromOptions()
+        except PETSc.Error as e:
+            bad = {k: v for k, v in merged.items() if k not in DEFAULT_OPTIONS or DEFAULT_OPTIONS[k] != v}
+            given = " ".join(f"-{k} {v}".strip() for k, v in bad.items() if k != "snes_atol")
+            raise self._ParameterError(f"PETSc rejected the options ({given or 'defaults'}): error code "
+                                       f"{e.ierr}; see 'python -m solver.case <case> -help' for PETSc's "
+                                       "own list") from None
+        finally:
+            # PETSc's options database holds at most 512 entries per process: once SNES has
+            # read its options, remove them, or a long sweep or test session of many solvers
+            # overflows it ("Number of options 512 < max number of options 512").
+            for k in merged:
+                opts.delValue(self.prefix + k)
         self.snes.setMonitor(lambda snes, it, norm: self._history.append(float(norm)))
 
     def _residual(self, snes, x, b):
@@ -130,6 +159,16 @@ class SNESSolver:
         self.A.zeroEntries()
         self._fp.assemble_matrix(self.A, self.J, bcs=self.bcs)
         self.A.assemble()
+
+    # -- the public interface of the residual and Jacobian (continuation, eigen-solves) -------
+    def residual(self, x, out) -> None:
+        """Assemble the residual at ``x`` into ``out`` (Dirichlet rows: ``x - value``)."""
+        self._residual(None, x, out)
+
+    def jacobian(self, x) -> PETSc.Mat:
+        """Assemble the Jacobian at ``x`` into :attr:`A` and return it."""
+        self._jacobian(None, x, self.A, self.A)
+        return self.A
 
     def residual_norm(self) -> float:
         """The residual norm at the current state of ``u``."""
@@ -171,9 +210,20 @@ class SNESSolver:
         dt = time.perf_counter() - t0
         reason = self.snes.getConvergedReason()
         its = self.snes.getIterationNumber()
-        norm = self._history[-1] if self._history else float("nan")
-        ok = reason > 0 and np.all(np.isfinite(self.x.array))
-        info = SolveInfo(bool(ok), _REASONS.get(reason, str(reason)), its, norm, dt, list(self._history))
+        name = _REASONS.get(reason, str(reason))
+        ok = reason > 0 and bool(np.all(np.isfinite(self.x.array)))
+        if ok:
+            # the residual at the returned state, not SNES's last monitored norm (a step
+            # test can stop before the residual is evaluated at the new iterate)
+            with np.errstate(all="ignore"):
+                self._residual(self.snes, self.x, self.b)
+            norm = float(self.b.norm())
+            if not norm <= self.accept_atol:
+                ok = False
+                name = f"DIVERGED_RESIDUAL_NOT_SMALL (SNES stopped on {name})"
+        else:
+            norm = self._history[-1] if self._history else float("nan")
+        info = SolveInfo(bool(ok), name, its, norm, dt, list(self._history))
         if ok:
             self.x.copy(self.u.vector)
         else:

@@ -10,20 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from solver.eigen import assemble_pencil, dense_spectrum, solve_pencil, sub_pencil
 from solver.errors import SolveError
+from solver.rod.belt import QuasiStaticStepper
+from solver.rod.fem import FirstOrderBVP
 from solver.rod.model import Thread
-from solver.rod.stability import (
-    MeanderStability,
-    QuasiStaticStepper,
-    backward_euler_image,
-    dense_spectrum,
-    fit_rate,
-    known_spectrum_problem,
-    onset,
-    solve_pencil,
-    sub_pencil,
-)
-from solver.rod.steady import Discretisation
+from solver.rod.onset import backward_euler_image, fit_rate, onset
+from solver.rod.problem import Discretisation
+from solver.rod.stability import MeanderStability
 
 ROOT = Path(__file__).resolve().parents[1]
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
@@ -32,6 +26,27 @@ U_C = 0.05254126219814521        # steady coiling at H = 0.8 (glued contact, P3,
 
 def fitted_order(h, err):
     return float(np.polyfit(np.log(h), np.log(err), 1)[0])
+
+
+def known_spectrum_problem(n_cells: int = 40, degree: int = 3, beta: float = 3.0):
+    r"""Coupled heat equations :math:`u_t = u'' - \beta v`, :math:`v_t = v'' + \beta u` on [0, 1].
+
+    Dirichlet conditions at both ends (at :math:`\sigma = 1` as contact rows, like the rod's),
+    written as the first-order system :math:`u' = p`, :math:`p' = u_t + \beta v`,
+    :math:`v' = r`, :math:`r' = v_t - \beta u`. Spectrum:
+    :math:`\lambda = -(m\pi)^2 \pm i\beta`, m = 1, 2, ...
+
+    Returns:
+        (A, B) PETSc matrices.
+    """
+    from dolfinx import fem
+
+    b = FirstOrderBVP(np.linspace(0.0, 1.0, n_cells + 1), degree, ["u", "p", "v", "r"])
+    ut = fem.Function(b.V)
+    t = {nm: ut[i] for nm, i in b.index.items()}
+    rhs = {"u": b["p"], "p": t["u"] + beta * b["v"], "v": b["r"], "r": t["v"] - beta * b["u"]}
+    F = b.residual(rhs, {"u": 0.0, "v": 0.0}, {"p": b["u"], "r": b["v"]})
+    return assemble_pencil(F, b.u, ut, b.bcs)
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +174,7 @@ def test_time_stepping_confirms_the_unstable_meander():
     assert abs(fit - backward_euler_image(lam, dt)) < 1e-3 * abs(lam)
     # the in-plane fields respond only at second order in the amplitude (y -> -y symmetry)
     i = st.bvp.index["x0"]
-    dev = np.max(np.abs(st.bvp.values()[:, i] - ts.steady.reshape(-1, st.bvp.n)[st.bvp._order][:, i]))
+    dev = np.max(np.abs(st.bvp.values()[:, i] - st.bvp.to_nodal(ts.steady)[:, i]))
     assert dev < 100 * np.max(np.abs(y)) ** 2
 
 

@@ -26,16 +26,14 @@ Unknowns: the 16 states :math:`(x, d, U, N, M, \omega)` and the free length :mat
   thread meets the belt with zero curvature (:math:`\omega_\perp = U\kappa_\perp`).
 
 There is no eigenvalue and no phase condition: the contact position :math:`x_c = x(L)` is
-an output. For the continuation in :math:`V` (:func:`branch`) the belt speed becomes an
-unknown constant field as well (18 unknowns) and the extra row is a pseudo-arclength
-condition on the contact scalars :math:`(V, x_c, L)`:
-:math:`t_V (V-\hat V) + t_x(x_c - \hat x_c) + t_L (L - \hat L) = \Delta`.
+an output. The branch in :math:`V` (:func:`branch`) is followed by the package's
+pseudo-arclength engine (:mod:`solver.continuation`) in :math:`\ln V`.
 
-The discretisation is :class:`solver.rod.fem.FirstOrderBVP` (Gauss collocation, nodal order
-2k). The diagnostics (power balance, the invariant :math:`(M + x\times N)\cdot e_z`, which
-is constant along the thread because gravity is vertical, and the profiles) are those of
-:class:`solver.rod.steady.SteadyCoiling`, whose fields this model shares with
-:math:`\Omega = 0`.
+The scene composes the rod core (:class:`solver.rod.problem.RodProblem`, lab frame, the
+belt contact of :mod:`solver.rod.conditions`); the discretisation is Gauss collocation of
+nodal order 2k; the diagnostics (power balance, the invariant
+:math:`(M + x\times N)\cdot e_z`, constant along the thread because gravity is vertical,
+and the profiles) are the core's.
 
 Bending-free limit (:class:`StretchingCatenary`): a string, planar, :math:`N = T d`,
 :math:`d = (\cos\theta, 0, \sin\theta)`:
@@ -63,23 +61,19 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from meshes.interval import graded_nodes
 from solver.errors import SolveError
-from solver.rod import exact
+from solver.rod import conditions, exact
 from solver.rod.fem import FirstOrderBVP
+from solver.rod.fields import STATE as RODSTATE
 from solver.rod.model import KNOWN_TERMS, Thread, check_terms
-from solver.rod.steady import Discretisation, SolveRecord, SteadyCoiling
-from solver.rod.terms import nozzle_conditions
-from solver.rod.terms import rod_equations as state_equations
+from solver.rod.problem import Discretisation, RodProblem, SolveRecord
+from solver.rod.terms import state_equations
 
 log = logging.getLogger(__name__)
 
-STATE = ["x0", "x1", "x2", "d0", "d1", "d2", "U", "N0", "N1", "N2", "M0", "M1", "M2",
-         "w0", "w1", "w2", "L"]
-#: The continuation problem carries the belt speed as an unknown constant field too.
-STATE_CONT = STATE + ["V"]
+STATE = [*RODSTATE, "L"]
 REQUIRED_TERMS = ("gravity", "stretching", "bending", "twist")
-ALLOWED_TERMS = tuple(t for t in KNOWN_TERMS)
+ALLOWED_TERMS = tuple(KNOWN_TERMS)
 
 
 def dragged_disc() -> Discretisation:
@@ -126,87 +120,71 @@ class DraggedResult(SolveRecord):
     min_z: float
 
 
-class DraggedThread(SteadyCoiling):
-    """The steady thread on a belt moving at ``V e_x``, compiled once.
+class DraggedThread:
+    r"""The steady thread on a belt moving at ``V e_x``, compiled once.
+
+    It is a continuation problem in :math:`\ln V` (:class:`solver.continuation.Continuable`).
 
     Args:
         thread: dimensionless thread (its ``contact`` must be ``"glued"``).
         V: belt speed (> 0).
         disc: mesh and element (default :func:`dragged_disc`).
         petsc_options: extra PETSc options.
-        continuation: carry V as an unknown with a pseudo-arclength row (see :func:`branch`).
     """
 
-    def __init__(self, thread: Thread, V: float, disc: Discretisation | None = None,
-                 petsc_options=None, continuation: bool = False):
+    def __init__(self, thread: Thread, V: float, disc: Discretisation | None = None, petsc_options=None):
         check_terms(thread.terms, required=REQUIRED_TERMS, allowed=ALLOWED_TERMS)
         if thread.contact != "glued":
             raise ValueError("the dragged thread models a glued belt contact (no slip, no "
                              f"rotation); contact={thread.contact!r} is not supported")
         check_belt_speed(V)
-        self.thread = thread
         self.disc = disc or dragged_disc()
-        self.continuation = continuation
-        d = self.disc
-        names = STATE_CONT if continuation else STATE
-        self.bvp = FirstOrderBVP(graded_nodes(d.n_cells, d.beta, d.delta, d.beta0, d.delta0), d.degree, names)
-        self._V = float(V)
-        self._build(petsc_options)
+        rod = self.rod = RodProblem(thread, self.disc, STATE, "lab", extra_constants={"V": float(V)})
+        R, c = rod.R, rod.c
+        rhs = state_equations(R, thread.terms)
+        rhs["L"] = 0.0 * R.L
+        rod.check = self._check_physical
+        rod.assemble(rhs, conditions.nozzle(c), conditions.belt(R, c, c.V), petsc_options)
+        self.bvp, self.solver, self.c = rod.bvp, rod.solver, c
+        # the core's diagnostics, used as the scene's own (composition, no delegating copies)
+        self.power_balance, self.invariant_spread, self.profiles = rod.power_balance, rod.invariant_spread, rod.profiles
 
-    # -- the weak form ------------------------------------------------------------------------
-    def _build(self, petsc_options):
-        b, th = self.bvp, self.thread
-        c = SimpleNamespace(H=b.constant(th.H), U0=b.constant(th.U0), a0=b.constant(th.a0),
-                            gamma=b.constant(th.gamma), V=b.constant(self._V))
-        if self.continuation:
-            for k in ("tV", "tx", "tL", "Vh", "xh", "Lh", "ds"):
-                setattr(c, k, b.constant(0.0))
-        self.c = c
-        V = b["V"] if self.continuation else c.V
-        eq = rod_equations(b, c, th, V)
-        self.R, self.u_lab, self.Q_expr = eq.R, eq.u_lab, eq.Q
-        contact = dict(eq.contact)
-        rhs = dict(eq.rhs)
-        if self.continuation:
-            rhs["V"] = 0.0 * b["V"]
-            contact["V"] = (c.tV * (b["V"] - c.Vh) + c.tx * (b["x0"] - c.xh)
-                            + c.tL * (b["L"] - c.Lh) - c.ds)
-        b.residual(rhs, eq.dirichlet, contact)
-        self.solver = b.compile(options=None, global_options=petsc_options)
+    @property
+    def thread(self) -> Thread:
+        """The thread."""
+        return self.rod.thread
 
     # -- parameters ---------------------------------------------------------------------------
     @property
     def V(self) -> float:
         """Belt speed of the current state."""
-        if self.continuation:
-            return float(self.bvp.component("V")[-1])
         return float(self.c.V.value)
 
     def set_V(self, V: float) -> None:
-        """Change the belt speed (fixed-V problem only; no recompilation)."""
-        if self.continuation:
-            raise ValueError("the continuation problem carries V as an unknown")
+        """Change the belt speed (no recompilation)."""
         check_belt_speed(V)
-        self._V = float(V)
         self.c.V.value = float(V)
 
     def set_thread(self, thread: Thread) -> None:
         """Change H, a0, U0, gamma without recompiling."""
-        if thread.terms != self.thread.terms:
-            raise ValueError("the terms are compiled in; build a new DraggedThread")
-        self.thread = thread
-        for k in ("H", "U0", "a0", "gamma"):
-            getattr(self.c, k).value = getattr(thread, k)
+        self.rod.set_thread(thread)
 
-    def set_arclength(self, tangent, anchor, ds: float) -> None:
-        """Set the pseudo-arclength row ``t . (p - p_hat) = ds`` on p = (V, x_c, L)."""
-        if not self.continuation:
-            raise ValueError("not a continuation problem")
-        for k, v in zip(("tV", "tx", "tL"), tangent):
-            getattr(self.c, k).value = float(v)
-        for k, v in zip(("Vh", "xh", "Lh"), anchor):
-            getattr(self.c, k).value = float(v)
-        self.c.ds.value = float(ds)
+    def get_param(self) -> float:
+        """The continued parameter: ln V."""
+        return math.log(self.V)
+
+    def set_param(self, lnV: float) -> None:
+        """Set ln V."""
+        self.set_V(math.exp(lnV))
+
+    def vector(self):
+        """The live PETSc solution vector."""
+        return self.rod.vector
+
+    def accept(self, info) -> DraggedResult:
+        """The result of a converged state; raises SolveError if it is not physical."""
+        self.rod.require_physical(info)
+        return self._result(info)
 
     # -- initial guess ------------------------------------------------------------------------
     def crude_guess(self, heel: float | None = None) -> None:
@@ -217,7 +195,7 @@ class DraggedThread(SteadyCoiling):
         omega = U d x d' and M = 0.
         """
         th = self.thread
-        V = self._V
+        V = self.V
         h = heel if heel is not None else 0.08 * th.H
         ms, mh = 200, 200
         stem = np.zeros((ms, 3))
@@ -240,8 +218,6 @@ class DraggedThread(SteadyCoiling):
         wv[-1, 1] = 0.0
         Nvec = (T_per_Q)[:, None] * dv
         cols = [pts, dv, U / th.U0, Nvec, np.zeros((len(s), 3)), wv, np.full(len(s), L)]
-        if self.continuation:
-            cols.append(np.full(len(s), V))
         self.bvp.set_values(sig, np.column_stack(cols))
 
     # -- solve ----------------------------------------------------------------------------------
@@ -251,16 +227,7 @@ class DraggedThread(SteadyCoiling):
         Raises:
             SolveError: SNES did not converge, or converged to a non-physical state.
         """
-        info = self.solver.solve(raise_on_failure=raise_on_failure)
-        res = self._result(info)
-        if info.converged:
-            bad = self._check_physical(res)
-            if bad:
-                if raise_on_failure:
-                    raise SolveError(f"Newton converged to a non-physical state ({bad})",
-                                     info.reason, info.residual, info.iterations)
-                res.converged = False
-        return res
+        return self._result(self.rod.newton(raise_on_failure))
 
     def solve_from_scratch(self, V: float, max_steps: int = 200) -> DraggedResult:
         """Solve at V from the crude guess.
@@ -274,18 +241,32 @@ class DraggedThread(SteadyCoiling):
         return self.continue_to(V, max_steps)
 
     def continue_to(self, V: float, max_steps: int = 200) -> DraggedResult:
-        """Natural continuation in V from the current (converged) state to ``V``."""
-        check_belt_speed(V)
-        return _walk(self, self.V, V, max_steps)
+        """Natural continuation in ln V from the current (converged) state to ``V``.
 
-    def _check_physical(self, r: DraggedResult) -> str:
-        U = self.bvp.component("U")
-        if not np.all(U > 0):
+        Steps of at most 0.25 in ln V, halved on failure (down to 1/4096 of the distance).
+        """
+        from solver.continuation import natural_step
+
+        check_belt_speed(V)
+        if V == self.V:
+            return self.solve()
+        V0 = self.V
+        try:
+            res, _ = natural_step(self, math.log(V), min_fraction=1.0 / 4096, max_step=0.25)
+        except SolveError as e:
+            raise SolveError(f"no steady dragged solution found: continuation in V stalled at V={self.V:.5g} "
+                             f"on the way from {V0:.5g} to {V:.5g} ({e})", e.reason, e.residual,
+                             e.iterations) from None
+        return res
+
+    def _check_physical(self) -> str:
+        vals = self.bvp.values()
+        i = self.bvp.index
+        if not np.all(vals[:, i["U"]] > 0):
             return "non-positive speed"
-        if not r.L > 0.9 * self.thread.H:
-            return f"L={r.L:.4g} shorter than the fall height"
-        if r.V <= 0:
-            return f"V={r.V:.4g}"
+        L = vals[-1, i["L"]]
+        if not L > 0.9 * self.thread.H:
+            return f"L={L:.4g} shorter than the fall height"
         return ""
 
     def _result(self, info) -> DraggedResult:
@@ -294,25 +275,16 @@ class DraggedThread(SteadyCoiling):
         last = self.bvp.values()[-1]
         L = float(last[i["L"]])
         U_L = float(last[i["U"]]) * th.U0
-        V = self.V
         nan = float("nan")
-        if info.converged:
-            g = self.geometry()
-            pb = self.power_balance()
-            inv = self.invariant_spread()
-        else:
-            g, pb, inv = {}, {}, nan
+        g = self.geometry() if info.converged else {}
         return DraggedResult(
-            V=V, contact_x=float(last[i["x0"]]), L=L, U_contact=U_L,
+            V=self.V, contact_x=float(last[i["x0"]]), L=L, U_contact=U_L,
             a_contact=math.sqrt(th.Q / (math.pi * abs(U_L))) if U_L != 0 else nan,
             tension_contact=g.get("tension_contact", nan), N_x=g.get("N_x", nan),
             heel_angle=g.get("heel_angle", nan), heel_length=g.get("heel_length", nan),
             heel_height=g.get("heel_height", nan), kappa_max=g.get("kappa_max", nan),
             theta_mid=g.get("theta_mid", nan), y_max=g.get("y_max", nan),
-            min_z=g.get("min_z", nan), converged=info.converged, reason=info.reason,
-            newton_iterations=info.iterations, residual=info.residual,
-            wall_time_s=info.wall_time_s, ndofs=self.bvp.ndofs, power_balance=pb,
-            invariant_spread=inv)
+            min_z=g.get("min_z", nan), **self.rod.record(info))
 
     # -- diagnostics ----------------------------------------------------------------------------
     def geometry(self, points_per_cell: int = 8) -> dict:
@@ -334,6 +306,7 @@ class DraggedThread(SteadyCoiling):
                 "theta_mid": float(theta[j]), "y_max": float(np.max(np.abs(p["y"]))),
                 "min_z": float(zs.min())}
 
+
     def state(self) -> np.ndarray:
         """Nodal values (a copy), for restarts."""
         return self.bvp.values()
@@ -345,61 +318,7 @@ def check_belt_speed(V: float) -> None:
         raise ValueError(f"the belt speed V must be positive and finite, got {V!r}")
 
 
-def rod_equations(b: FirstOrderBVP, c, thread: Thread, V, rates=None, flux=None):
-    r"""The lab-frame rod equations and boundary rows of the dragged thread.
-
-    Shared by the steady problem and the linear stability (:mod:`solver.rod.stability`).
-
-    Args:
-        b: the discretisation; its components include ``STATE``.
-        c: constants ``H, U0, a0, gamma``.
-        thread: physics terms.
-        V: the belt speed (Constant or UFL).
-        rates: optional ``{"x": x_t, "d": d_t}``: time derivatives at fixed arc length
-            (the unsteady terms: :math:`d' = (\omega\times d - d_t)/U`, :math:`u = Ud + x_t`).
-        flux: optional UFL scalar :math:`\hat q` (flux deviation, :math:`A = Q(1+\hat q)/U`).
-
-    Returns:
-        a namespace with ``rhs, dirichlet, contact, R, u_lab, Q``.
-    """
-    import ufl
-
-    Q = math.pi * c.a0**2 * c.U0
-    Nsc, Msc = Q, Q * c.a0
-    vec = ufl.as_vector
-    x = vec([b["x0"], b["x1"], b["x2"]])
-    d = vec([b["d0"], b["d1"], b["d2"]])
-    U = c.U0 * b["U"]
-    N = Nsc * vec([b["N0"], b["N1"], b["N2"]])
-    M = Msc * vec([b["M0"], b["M1"], b["M2"]])
-    w = vec([b["w0"], b["w1"], b["w2"]])
-    L = b["L"]
-    ez = ufl.as_vector([0.0, 0.0, 1.0])
-    A = Q / U if flux is None else Q * (1.0 + flux) / U
-    R = SimpleNamespace(x=x, d=d, U=U, N=N, M=M, w=w, Om=0.0, ez=ez, A=A,
-                        a=ufl.sqrt(A / math.pi), I=A**2 / (4 * math.pi), J=A**2 / (2 * math.pi),
-                        gamma=c.gamma, pi=math.pi)
-    dd = ufl.cross(w / U, d)
-    if rates is not None:
-        dd = dd - rates["d"] / U
-    rhs = state_equations(R, thread.terms, dd, L, (c.U0, Nsc, Msc))
-    rhs["L"] = 0.0 * L
-    dirichlet = nozzle_conditions(c.H)
-    u = U * d if rates is None else U * d + rates["x"]
-    ex = ufl.as_vector([1.0, 0.0, 0.0])
-    slip = u - V * ex
-    contact = {"L": x[2]}
-    for i in range(3):
-        contact[f"N{i}"] = slip[i] / c.U0
-        contact[f"M{i}"] = w[i]
-    return SimpleNamespace(rhs=rhs, dirichlet=dirichlet, contact=contact, R=R, u_lab=u, Q=Q)
-
-
 # -- solving from scratch, and continuation in V ---------------------------------------------------
-
-def _scales(thread: Thread, V: float):
-    return np.array([max(V, 1e-12), thread.H, thread.H])
-
 
 def solve_dragged(thread: Thread, V: float, disc: Discretisation | None = None,
                   petsc_options=None, start: DraggedThread | None = None,
@@ -408,8 +327,8 @@ def solve_dragged(thread: Thread, V: float, disc: Discretisation | None = None,
 
     Without ``start``, Newton starts from :meth:`DraggedThread.crude_guess` at the
     free-fall speed of a vertical thread of length H, then a natural-parameter continuation
-    in V (geometric steps, halved on failure) reaches the requested speed. With ``start``
-    (a converged problem, any mesh), the continuation starts from its state.
+    in V (steps halved on failure) reaches the requested speed. With ``start`` (a converged
+    problem, any mesh), the continuation starts from its state.
 
     Raises:
         SolveError: no steady solution found (with the speed where the continuation stopped).
@@ -437,43 +356,6 @@ def _first_solve(prob: DraggedThread) -> DraggedResult:
                      f"(H={H:g}): {last}", last.reason, last.residual, last.iterations)
 
 
-def _walk(prob: DraggedThread, V0: float, V1: float, max_steps: int) -> DraggedResult:
-    """Natural-parameter continuation in log V from the converged state at V0 to V1."""
-    lv, target = math.log(V0), math.log(V1)
-    res = None
-    step = 0.25 * math.copysign(1.0, target - lv) if target != lv else 0.0
-    n = 0
-    if step == 0.0:
-        return prob.solve()
-    prev_state = prob.state()
-    while True:
-        nxt = lv + step
-        if (step > 0 and nxt > target) or (step < 0 and nxt < target):
-            nxt = target
-        prob.set_V(math.exp(nxt))
-        try:
-            res = prob.solve()
-        except SolveError as e:
-            prob.bvp.set_nodal(prev_state)
-            step *= 0.5
-            n += 1
-            if abs(step) < 1e-4 or n > max_steps:
-                raise SolveError(f"no steady dragged solution found: continuation in V stalled "
-                                 f"at V={math.exp(lv):.5g} on the way to {V1:.5g} ({e})",
-                                 e.reason, e.residual, e.iterations) from None
-            continue
-        lv = nxt
-        prev_state = prob.state()
-        n += 1
-        if lv == target:
-            return res
-        if res.newton_iterations <= 4:
-            step *= 1.5
-        if n > max_steps:
-            raise SolveError(f"no steady dragged solution found: the continuation in V did not reach "
-                             f"{V1:.5g} in {max_steps} steps (stopped at V={math.exp(lv):.5g})")
-
-
 @dataclass
 class BranchPoint:
     """One point of a continuation branch."""
@@ -486,69 +368,52 @@ class BranchPoint:
 def branch(thread: Thread, V_start: float, V_stop: float, disc: Discretisation | None = None,
            petsc_options=None, ds0: float = 0.05, ds_max: float = 0.2, max_points: int = 400,
            progress=None) -> list[BranchPoint]:
-    r"""Pseudo-arclength continuation of the steady dragged thread in V.
+    r"""Pseudo-arclength continuation of the steady dragged thread in :math:`\ln V`.
 
-    The arclength is measured on the scaled contact scalars
-    :math:`p = (\ln V, x_c/H, L/H)`, with the tangent from the secant of the last two
-    points; the step adapts to the Newton iteration count. It passes folds in V
-    (:math:`t_V` changes sign there) and stops when V leaves :math:`[V_{stop}, V_{start}]`.
+    The package's engine (:class:`solver.continuation.Arclength`: bordering, secant
+    predictor, steps adapted to the corrector's iteration count) passes folds in V and stops
+    when V leaves :math:`[V_{stop}, V_{start}]`; every point carries its state. The
+    arclength is measured on :math:`\ln V` and the unknowns (weight 1/4 on the state, whose
+    entries are O(1)-scaled).
 
     Returns:
         the branch points, in order from ``V_start``.
     """
-    p0, r0 = solve_dragged(thread, V_start, disc, petsc_options)
-    cp = DraggedThread(thread, V_start, p0.disc, petsc_options, continuation=True)
-    st0 = np.column_stack([p0.state(), np.full(len(p0.bvp.sigma), V_start)])
-    cp.bvp.set_nodal(st0)
-    pts = [BranchPoint(V_start, r0, st0)]
-    H = thread.H
+    from solver.continuation import Arclength, ArclengthOptions
 
-    def scal(r):
-        return np.array([math.log(r.V), r.contact_x / H, r.L / H])
-
-    # the first tangent: a small natural step
-    V1 = V_start * math.exp(-0.02 if V_stop < V_start else 0.02)
-    p0.set_V(V1)
-    r1 = p0.solve()
-    st1 = np.column_stack([p0.state(), np.full(len(p0.bvp.sigma), V1)])
-    pts.append(BranchPoint(V1, r1, st1))
-    ds = ds0
+    prob, r0 = solve_dragged(thread, V_start, disc, petsc_options)
+    pts = [BranchPoint(V_start, r0, prob.state())]
     lo, hi = min(V_start, V_stop), max(V_start, V_stop)
-    fails = 0
-    while len(pts) < max_points:
-        a, bpt = pts[-2], pts[-1]
-        sa, sb = scal(a.result), scal(bpt.result)
-        t = sb - sa
-        t /= np.linalg.norm(t)
-        # the row acts on (V, x_c, L): chain rule for the log V component
-        Vb = bpt.result.V
-        tangent = (t[0] / Vb, t[1] / H, t[2] / H)
-        anchor = (Vb, bpt.result.contact_x, bpt.result.L)
-        # predictor: secant extrapolation of the whole state
-        dsec = np.linalg.norm(sb - sa)
-        pred = bpt.state + (bpt.state - a.state) * (ds / dsec)
-        cp.bvp.set_nodal(pred)
-        cp.set_arclength(tangent, anchor, ds)
-        try:
-            r = cp.solve()
-        except SolveError:
-            fails += 1
-            ds *= 0.5
-            if ds < 1e-5 or fails > 20:
-                log.warning("pseudo-arclength continuation stopped at V=%.5g", Vb)
-                break
-            continue
-        fails = 0
-        pts.append(BranchPoint(r.V, r, cp.state()))
+    arc = Arclength(prob, ArclengthOptions(ds=ds0, ds_min=1e-5, ds_max=ds_max, state_weight=0.25))
+    arc.initial_tangent(-1.0 if V_stop < V_start else 1.0)
+
+    def record(lnV, r):
+        pts.append(BranchPoint(r.V, r, prob.state()))
         if progress is not None:
             progress(r)
-        if r.newton_iterations <= 4:
-            ds = min(ds * 1.4, ds_max)
-        elif r.newton_iterations > 7:
-            ds *= 0.7
-        if not (lo * (1 - 1e-9) <= r.V <= hi * (1 + 1e-9)):
-            break
+
+    try:
+        arc.run(max_points - 1, stop=lambda lnV: not (lo * (1 - 1e-9) <= math.exp(lnV) <= hi * (1 + 1e-9)),
+                callback=record)
+    except SolveError as e:
+        log.warning("pseudo-arclength continuation stopped at V=%.5g (%s)", pts[-1].V, e)
+    finally:
+        arc.destroy()
     return pts
+
+
+def locate_crossing(prob: DraggedThread, f, V_a: float, V_b: float, xtol: float = 1e-10) -> float:
+    """The belt speed between ``V_a`` and ``V_b`` where ``f(result)`` changes sign (Brent).
+
+    Each evaluation is a solve at fixed V, continued from the previous one; ``prob`` must
+    hold a converged state near the bracket.
+    """
+    from scipy.optimize import brentq
+
+    def g(V):
+        return f(prob.continue_to(V))
+
+    return float(brentq(g, V_a, V_b, xtol=xtol * max(V_a, V_b), rtol=1e-12))
 
 
 # -- the bending-free limit -------------------------------------------------------------------------

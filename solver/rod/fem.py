@@ -71,8 +71,12 @@ class FirstOrderBVP:
         self.ds = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.tags)
         coords = self.V.tabulate_dof_coordinates()[:, 0]
         self._order = np.argsort(coords, kind="stable")
+        self._inverse = np.empty_like(self._order)
+        self._inverse[self._order] = np.arange(len(self._order))
+        #: the mesh's dof coordinates, sorted: the rows of :meth:`values`
         self.sigma = coords[self._order]
         self.solver = None
+        self.ut = None
         self._compiled: dict = {}
         self._sigma_expr = ufl.SpatialCoordinate(self.mesh)[0]
 
@@ -80,6 +84,23 @@ class FirstOrderBVP:
     def __getitem__(self, name: str):
         """The UFL component of the unknown called ``name``."""
         return self.u[self.index[name]]
+
+    def time_derivative(self):
+        r"""The Function holding :math:`\partial_t y` at fixed :math:`\sigma` (created once).
+
+        A residual that uses it is linear in it; :meth:`compile` then also builds the form
+        :math:`\partial F/\partial\dot y` (for a time integrator's Jacobian and the pencil
+        of a linear stability problem).
+        """
+        if self.ut is None:
+            from dolfinx import fem
+            self.ut = fem.Function(self.V)
+        return self.ut
+
+    @property
+    def vec(self):
+        """The PETSc vector of the unknowns (the live solution)."""
+        return self.u.vector
 
     def constant(self, value: float):
         """A dolfinx Constant on this mesh (changing it needs no recompilation)."""
@@ -143,10 +164,25 @@ class FirstOrderBVP:
         self.solver = SNESSolver(self.F_form, self.J_form, self.u, self.bcs, options, global_options)
         return self.solver
 
+    def rate_jacobian(self):
+        r"""The UFL form :math:`\partial F/\partial\dot y` (``None`` without a time derivative)."""
+        import ufl
+        if self.ut is None:
+            return None
+        return ufl.derivative(self.F_ufl, self.ut, ufl.TrialFunction(self.V))
+
     # -- state in and out -------------------------------------------------------------------
     def values(self) -> np.ndarray:
         """Nodal values, shape (number of dofs per component, n), sorted by sigma."""
-        return self.u.x.array.reshape(-1, self.n)[self._order].copy()
+        return self.to_nodal(self.u.x.array)
+
+    def to_nodal(self, dofs: np.ndarray) -> np.ndarray:
+        """A dof vector (any Function on this space, real or complex) in the layout of :meth:`values`."""
+        return np.asarray(dofs).reshape(-1, self.n)[self._order].copy()
+
+    def from_nodal(self, arr: np.ndarray) -> np.ndarray:
+        """The dof vector of nodal values given in the layout of :meth:`values`."""
+        return np.asarray(arr)[self._inverse].ravel()
 
     def set_values(self, sigma: np.ndarray, table: np.ndarray) -> None:
         """Set the state by interpolating a table ``table[m, n]`` given at ``sigma[m]``."""
@@ -155,15 +191,11 @@ class FirstOrderBVP:
         arr = np.empty((len(self.sigma), self.n))
         for i in range(self.n):
             arr[:, i] = np.interp(self.sigma, sigma, table[:, i])
-        inv = np.empty_like(self._order)
-        inv[self._order] = np.arange(len(self._order))
-        self.u.x.array[:] = arr[inv].ravel()
+        self.u.x.array[:] = self.from_nodal(arr)
 
     def set_nodal(self, arr: np.ndarray) -> None:
         """Set the state from nodal values in the layout of :meth:`values`."""
-        inv = np.empty_like(self._order)
-        inv[self._order] = np.arange(len(self._order))
-        self.u.x.array[:] = np.asarray(arr)[inv].ravel()
+        self.u.x.array[:] = self.from_nodal(arr)
 
     def component(self, name: str) -> np.ndarray:
         """Nodal values of one component, sorted by sigma."""

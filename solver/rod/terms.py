@@ -76,25 +76,24 @@ def collect(R, names, slot):
     return total
 
 
-def rod_equations(R, terms, dd, L, scales):
-    """The 16 state equations dY/dsigma of the rod, shared by every steady scene.
+def state_equations(R, terms) -> dict:
+    """The 16 state equations dY/dsigma of the rod, shared by every scene.
 
     Args:
-        R: the fields namespace (see the module docstring); ``R.dd`` and ``R.dU`` are set here.
+        R: the fields (:func:`solver.rod.fields.rod_fields`): its frame-specific tangent
+            derivative ``R.dd`` is used as given; ``R.dU`` is set here (inertia needs it).
         terms: the physics terms assembled.
-        dd: the tangent's derivative d' (scene-specific: the rotating frame subtracts
-            Omega e_z from omega; the dragged thread's perturbations add rates).
-        L: the free length (sigma = s/L).
-        scales: ``(U_scale, N_scale, M_scale)`` of the scaled unknowns.
 
     Returns:
-        dict ``name -> UFL`` for x0..x2, d0..d2, U, N0..N2, M0..M2, w0..w2.
+        dict ``name -> UFL`` for x0..x2, d0..d2, U, N0..N2, M0..M2, w0..w2 (scaled
+        unknowns, on sigma = s/L: every equation carries the factor L).
     """
     import ufl
-    Usc, Nsc, Msc = scales
+    Usc, Nsc, Msc = R.scales
+    L, dd = R.L, R.dd
     offset = collect(R, terms, "axial_offset")
     dU = (ufl.dot(R.N, R.d) - (offset if offset is not None else 0)) / collect(R, terms, "axial_viscosity")
-    R.dd, R.dU = dd, dU
+    R.dU = dU
     dN = collect(R, terms, "force")
     dM = -ufl.cross(R.d, R.N)
     dw = collect(R, terms, "rate")
@@ -106,9 +105,3 @@ def rod_equations(R, terms, dd, L, scales):
         rhs[f"M{i}"] = L * dM[i] / Msc
         rhs[f"w{i}"] = L * dw[i]
     return rhs
-
-
-def nozzle_conditions(H):
-    """Dirichlet values at the nozzle: x = (0, 0, H), d = -e_z, U = U0 (scaled 1), omega = 0."""
-    return {"x0": 0.0, "x1": 0.0, "x2": H, "d0": 0.0, "d1": 0.0, "d2": -1.0,
-            "U": 1.0, "w0": 0.0, "w1": 0.0, "w2": 0.0}

@@ -1,0 +1,107 @@
+r"""The quasi-static dynamics of a thread on a moving belt: the residual :math:`F(y, \dot y) = 0`.
+
+**Dynamics.** Inertia off (the seed's quasi-static limit; physics notes, section 6): at each
+instant the balances of section 2 fix the velocity and angular velocity from the current
+shape and radius (a linear problem in the rates), and the shape moves with that velocity.
+Arc length :math:`s\in[0, L(t)]` from the nozzle labels the centreline :math:`x(s,t)`,
+:math:`d = x_s`. Let :math:`W(s,t)` be the speed of the material relative to this
+parametrisation; the material velocity is
+
+.. math:: u = x_t|_s + W d .
+
+The arc-length constraint :math:`|x_s| = 1` holds in time iff :math:`W_s = d\cdot u_s = e`
+(the axial strain rate), with :math:`W(0) = U_0` because the nozzle point is fixed; the
+shear-rigid kinematics :math:`u_s = \omega\times d + e\,d` then reads
+
+.. math:: d_t|_s + W d_s = \omega\times d ,
+
+i.e. :math:`d_s = (\omega\times d - d_t)/W`, which reduces to the steady
+:math:`d' = (\omega/U)\times d` when :math:`d_t = 0` (then :math:`W = U`). Mass: a material
+element of length :math:`\ell` and section :math:`A` keeps :math:`A\ell`, so
+:math:`A_t + (AW)_s = 0`. We write :math:`AW = Q(1+q)`: the flux deviation :math:`q`
+obeys :math:`q_s = -A_t/Q`, :math:`q(0) = 0`. The force and moment balances and the
+constitutive laws are those of the steady problem with :math:`U\to W` and :math:`A = Q(1+q)/W`.
+
+**Unknowns and conditions.** The 16 fields of :mod:`solver.rod.dragged` with :math:`U`
+read as :math:`W`, the free length :math:`L(t)` and :math:`q`: 18. Nozzle (11, strong):
+:math:`x = (0,0,H)`, :math:`d = -e_z`, :math:`W = U_0`, :math:`\omega = 0`, :math:`q = 0`.
+Belt (7): :math:`z(L) = 0`, no slip :math:`u(L) = W d + x_t = V e_x`, glued
+:math:`\omega(L) = 0`. The steady state is the one of :mod:`solver.rod.dragged` (with
+:math:`q = 0`). The tangency of the thread to the belt is not imposed: it follows from
+:math:`u_z(L) = 0` and :math:`z(L(t), t) = 0` (linearised:
+:math:`\lambda\,\delta z + V\delta d_z = 0` with :math:`\delta z = 0`).
+
+**Moving domain.** On :math:`\sigma = s/L(t)` the time derivative at fixed :math:`s` is
+:math:`f_t|_s = f_t|_\sigma - \sigma (L_t/L) f_\sigma`. Writing the collocation residual as
+:math:`F(y, \dot y)` with :math:`\dot y = y_t|_\sigma` (linear in :math:`\dot y`) and
+linearising about the steady state :math:`\bar y` (:math:`\dot{\bar y} = 0`), a perturbation
+:math:`y = \bar y + \epsilon\phi e^{\lambda t}` gives the generalised eigenproblem
+
+.. math:: A\phi = \lambda B\phi,\qquad A = \partial_y F(\bar y, 0),\quad B = -\partial_{\dot y}F(\bar y, 0).
+
+Dirichlet rows are identity rows in :math:`A` and zero rows in :math:`B`; the algebraic
+rows (e.g. :math:`x' = Ld`, the force balance) have no :math:`B` part, so the pencil has
+many infinite eigenvalues; shift-and-invert (SLEPc, MUMPS) maps them to zero.
+
+This module builds that residual once, composing the rod core
+(:class:`solver.rod.problem.RodProblem`, lab frame with time derivatives and the flux
+field, the glued belt contact of :mod:`solver.rod.conditions`). With :math:`\dot y = 0`
+it is the steady dragged thread of :mod:`solver.rod.dragged` plus :math:`q = 0`. It is used
+by the linear stability (:mod:`solver.rod.stability`: the pencil at a steady state) and by
+the time-dependent belt scene (:mod:`solver.rod.belt`: time integration).
+"""
+from __future__ import annotations
+
+from solver.rod import conditions
+from solver.rod.fields import STATE as RODSTATE
+from solver.rod.model import Thread, check_terms
+from solver.rod.problem import Discretisation, RodProblem
+from solver.rod.terms import state_equations
+
+#: Components: the 16 rod states (U read as the speed W of the material relative to the
+#: arc-length parametrisation), the free length and the flux deviation.
+STATE = [*RODSTATE, "L", "q"]
+#: The quasi-static dynamics has no inertia (the seed's limit).
+ALLOWED_TERMS = ("gravity", "stretching", "bending", "twist", "surface_tension")
+
+
+class QuasiStaticRod:
+    r"""The compiled residual :math:`F(y, \dot y)` of the quasi-static thread on a belt.
+
+    Args:
+        thread: the thread (gravity, stretching, bending, twist; surface tension allowed).
+        disc: mesh and element.
+        V: belt speed (a Constant: :attr:`c`.V).
+        petsc_options: PETSc options of the Newton solver (steady solves, time steps).
+
+    Attributes:
+        rod: the :class:`~solver.rod.problem.RodProblem` (``rod.ut`` is :math:`\dot y`).
+        F: the residual form (UFL).
+    """
+
+    def __init__(self, thread: Thread, disc: Discretisation, V: float = 1.0, petsc_options=None):
+        check_terms(thread.terms, required=("gravity", "stretching", "bending", "twist"), allowed=ALLOWED_TERMS)
+        if thread.contact != "glued":
+            raise ValueError(f"the belt contact is glued; contact={thread.contact!r} is not supported")
+        rod = self.rod = RodProblem(thread, disc, STATE, "lab", extra_constants={"V": float(V)},
+                                    time_dependent=True, flux="q")
+        R, c, b = rod.R, rod.c, rod.bvp
+        L, q = R.L, b["q"]
+        U = R.U
+        U_t = c.U0 * rod.at_fixed_s("U")
+        A_t = R.Q * rod.at_fixed_s("q") / U - R.Q * (1.0 + q) * U_t / U**2
+        rhs = state_equations(R, thread.terms)
+        rhs["L"] = 0.0 * L
+        rhs["q"] = -L * A_t / R.Q
+        dirichlet = {**conditions.nozzle(c), "q": 0.0}
+        rod.assemble(rhs, dirichlet, conditions.belt(R, c, c.V), petsc_options)
+        self.F = rod.F
+        self.bvp, self.c, self.ut, self.solver = b, c, rod.ut, rod.solver
+
+    def set_V(self, V: float) -> None:
+        """Change the belt speed (no recompilation)."""
+        self.c.V.value = float(V)
+
+    def set_thread(self, thread: Thread) -> None:
+        """New H, a0, U0, gamma (no recompilation)."""
+        self.rod.set_thread(thread)

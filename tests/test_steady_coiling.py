@@ -154,3 +154,95 @@ def test_continuation_halves_steps_then_gives_up():
     with pytest.raises(SolveError, match="stalled"):
         natural_step(prob, 3.0, min_fraction=1 / 8)
     assert prob.get_param() == pytest.approx(H0, abs=0.3 * (3.0 - H0))
+
+
+# -- nothing silent (issue 7): false convergence, coexisting states, the contact comparison ---------
+
+def test_small_newton_step_with_large_residual_is_not_convergence():
+    """SNES may stop on a tiny relative step (stol) with the residual still large: that is a
+    failure. With a vanishing exit speed (U0 = 1e-12) Newton stalls that way; the solve must
+    raise with the residual it really has, and restore the state."""
+    prob = SteadyCoiling(TH.with_(U0=1e-12), Discretisation(40, 3))
+    prob.crude_guess()
+    before = prob.bvp.values()
+    with pytest.raises(SolveError) as err:
+        prob.solve()
+    assert err.value.residual > prob.solver.accept_atol or "DIVERGED" in err.value.reason
+    np.testing.assert_array_equal(prob.bvp.values(), before)
+
+
+def test_every_accepted_solve_has_a_small_residual(default):
+    """The acceptance threshold is what it says: the residual of the returned state is below it."""
+    prob, r = default
+    assert r.converged and r.residual <= prob.solver.accept_atol
+    assert prob.solver.residual_norm() <= prob.solver.accept_atol
+
+
+def test_arclength_corrector_requires_a_small_residual():
+    """A corrector step whose Newton update is small but whose residual is not is refused."""
+    from solver.continuation import Arclength, ArclengthOptions
+    prob, _ = solve_steady(TH, Discretisation(20, 2))
+    arc = Arclength(prob, ArclengthOptions(ds=0.02))
+    arc.initial_tangent(1.0)
+    prob.solver.accept_atol = 0.0          # no residual is small enough now
+    with pytest.raises(SolveError):
+        arc.step(0.02)
+    assert prob.get_param() == pytest.approx(TH.H)   # the start is restored
+
+
+@pytest.mark.slow
+def test_inertial_coil_does_not_depend_on_the_mesh_and_lies_on_the_uc_curve_branch():
+    """H = 3 with inertia: several coils coexist. The returned one (inertia homotopy by
+    pseudo-arclength from the inertia-free coil) is the same on 40 and 80 cells (to their discretisation error;
+    the coexisting coils differ by 35 %), and it is the
+    coil of the uc_curve --inertia branch continued from H = 0.5 (through its four folds).
+    The moment-free contact compared on that same coil differs by a few per cent in U_c
+    (measured +2.40 %; across coexisting coils it differed by +38 %)."""
+    from solver.continuation import Arclength, ArclengthOptions
+    th = TH.with_(H=3.0, terms=TH.terms + ("inertia",))
+    res = {}
+    for n in (40, 80):
+        prob = SteadyCoiling(th, Discretisation(n, 3))
+        res[n], how = solve_robust(prob)
+        assert how == "inertia homotopy"
+    assert res[40].U_c == pytest.approx(res[80].U_c, rel=1e-4)     # discretisation error 4e-5 on 40 cells
+    from solver.rod.steady import other_contact
+    mf = other_contact(prob, "moment_free")
+    assert 0.0 < (mf.U_c - res[80].U_c) / res[80].U_c < 0.05
+    # the branch in H from H = 0.5 (unique coil there), pseudo-arclength to H = 3
+    branch = SteadyCoiling(th.with_(H=0.5), Discretisation(40, 3))
+    solve_robust(branch)
+    arc = Arclength(branch, ArclengthOptions(ds=0.06, ds_max=0.25, ds_min=1e-6, state_weight=0.25))
+    arc.initial_tangent(1.0)
+    pts = []
+    arc.run(2000, stop=lambda H: H >= 3.0, callback=lambda H, r: pts.append((H, r.U_c)))
+    H = np.array([p[0] for p in pts])
+    assert np.sum(np.diff(np.sign(np.diff(H))) != 0) >= 4        # the four folds were passed
+    k = int(np.argmax(H >= 3.0))
+    U_branch = np.interp(3.0, H[k - 1:k + 1], [pts[k - 1][1], pts[k][1]])
+    assert res[40].U_c == pytest.approx(U_branch, rel=2e-3)        # linear interpolation error
+
+
+def test_contact_comparison_is_on_one_coil_and_finds_the_moment_free_state_at_H_03():
+    """At H = 0.3 the moment-free coil is not reached from the crude guess; continued from the
+    glued coil in the contact blend it is, and it agrees with the independent solve_bvp
+    reference (U_c = 0.010014 there)."""
+    from solver.rod import bvp_reference as ref
+    from solver.rod.steady import other_contact
+    th = TH.with_(H=0.3)
+    prob, glued = solve_steady(th, Discretisation(80, 3))
+    mf = other_contact(prob, "moment_free")
+    assert prob.thread.contact == "moment_free"
+    assert np.max(np.abs(prob.bvp.values()[-1, 10:13])) < 1e-10          # M(L) = 0
+    bv = ref.solve(th.with_(contact="moment_free"), tol=1e-8)
+    assert mf.U_c == pytest.approx(bv.R * bv.Omega, rel=1e-5)
+    assert mf.U_c == pytest.approx(0.010014, rel=1e-4)
+    # and back: the glued coil again
+    back = other_contact(prob, "glued")
+    assert back.U_c == pytest.approx(glued.U_c, rel=1e-10)
+
+
+def test_bad_petsc_option_is_a_parameter_error():
+    from solver.errors import ParameterError
+    with pytest.raises(ParameterError, match="snes_type bogus"):
+        SteadyCoiling(TH, Discretisation(10, 2), petsc_options={"snes_type": "bogus"})

@@ -259,3 +259,77 @@ class FirstOrderBVP:
     def ndofs(self) -> int:
         """Total number of unknowns."""
         return self.u.x.array.size
+
+
+class NodalInterpolant:
+    r"""The piecewise-polynomial interpolant of nodal values on a :class:`FirstOrderBVP` mesh.
+
+    The sorted dof coordinates of a degree-k Lagrange space on an interval mesh are the cell
+    ends and the k - 1 interior nodes of each cell, so cell ``c`` holds nodes
+    ``k c .. k c + k`` of :attr:`FirstOrderBVP.sigma`. This evaluates the finite-element
+    functions (and their first derivative in :math:`\sigma`) from the nodal table
+    (:meth:`FirstOrderBVP.values`) at any points, without going through dolfinx: the time
+    loop of the belt scene needs it at every step (events, contact curvature, remapping).
+    """
+
+    def __init__(self, sigma: np.ndarray, degree: int):
+        self.k = int(degree)
+        self.sigma = np.asarray(sigma, dtype=float)
+        n = len(self.sigma) - 1
+        if n % self.k:
+            raise ValueError(f"{len(self.sigma)} nodes do not make cells of degree {self.k}")
+        self.n_cells = n // self.k
+        self.cell_nodes = np.stack([self.sigma[self.k * c: self.k * c + self.k + 1] for c in range(self.n_cells)])
+        self.bounds = self.cell_nodes[:, 0].tolist() + [1.0]
+        self.bounds = np.asarray(self.bounds)
+
+    def _cells(self, pts: np.ndarray) -> np.ndarray:
+        return np.clip(np.searchsorted(self.bounds, pts, side="right") - 1, 0, self.n_cells - 1)
+
+    def _weights(self, pts: np.ndarray, derivative: bool):
+        """Lagrange weights (and their derivatives) of the points in their cells."""
+        c = self._cells(pts)
+        nodes = self.cell_nodes[c]                                    # (m, k+1)
+        diff = pts[:, None] - nodes                                   # (m, k+1)
+        m, kp = nodes.shape
+        W = np.ones((m, kp))
+        D = np.zeros((m, kp))
+        for j in range(kp):
+            for i in range(kp):
+                if i == j:
+                    continue
+                den = nodes[:, j] - nodes[:, i]
+                if derivative:
+                    # d/dx prod_i (x - x_i)/(x_j - x_i): product rule, term by term
+                    term = np.ones(m) / den
+                    for i2 in range(kp):
+                        if i2 not in (i, j):
+                            term = term * diff[:, i2] / (nodes[:, j] - nodes[:, i2])
+                    D[:, j] += term
+                W[:, j] *= diff[:, i] / den
+        return c, W, D
+
+    def __call__(self, values: np.ndarray, pts, derivative: bool = False) -> np.ndarray:
+        """Values (or sigma-derivatives) at ``pts`` of the interpolant of ``values`` (nodes x components)."""
+        pts = np.atleast_1d(np.asarray(pts, dtype=float))
+        c, W, D = self._weights(pts, derivative)
+        idx = self.k * c[:, None] + np.arange(self.k + 1)[None, :]
+        vals = np.asarray(values)[idx]                                # (m, k+1, ...)
+        w = D if derivative else W
+        return np.einsum("mj,mj...->m...", w, vals)
+
+    def integrate_to_nodes(self, values: np.ndarray) -> np.ndarray:
+        r"""The integrals :math:`\int_0^{\sigma_j}` of the interpolant, at every node (Gauss, exact)."""
+        values = np.asarray(values, dtype=float)
+        gx, gw = np.polynomial.legendre.leggauss(self.k + 1)
+        out = np.zeros_like(values)
+        total = np.zeros(values.shape[1:])
+        for c in range(self.n_cells):
+            a = self.cell_nodes[c, 0]
+            for j in range(1, self.k + 1):
+                b = self.cell_nodes[c, j]
+                pts = a + 0.5 * (b - a) * (gx + 1.0)
+                part = 0.5 * (b - a) * np.einsum("g,g...->...", gw, self(values, pts))
+                out[self.k * c + j] = total + part
+            total = out[self.k * c + self.k]
+        return out

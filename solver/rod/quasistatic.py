@@ -65,6 +65,13 @@ STATE = [*RODSTATE, "L", "q"]
 ALLOWED_TERMS = ("gravity", "stretching", "bending", "twist", "surface_tension")
 
 
+#: With ``laid=True`` two global scalars count what the belt has received since t = 0: the
+#: laid volume (over Q, so in units of time) and the laid length, carried by rows
+#: :math:`\dot V_l = A(L)(W(L) - \dot L)/Q` and :math:`\dot L_l = W(L) - \dot L` (the laying
+#: speed). They do not feed back on the thread.
+LAID = ["Vl", "Ll"]
+
+
 class QuasiStaticRod:
     r"""The compiled residual :math:`F(y, \dot y)` of the quasi-static thread on a belt.
 
@@ -73,18 +80,21 @@ class QuasiStaticRod:
         disc: mesh and element.
         V: belt speed (a Constant: :attr:`c`.V).
         petsc_options: PETSc options of the Newton solver (steady solves, time steps).
+        laid: also integrate the laid volume and length (:data:`LAID`; the time-dependent
+            scene does, the linear stability must not: they add neutral modes).
 
     Attributes:
         rod: the :class:`~solver.rod.problem.RodProblem` (``rod.ut`` is :math:`\dot y`).
         F: the residual form (UFL).
     """
 
-    def __init__(self, thread: Thread, disc: Discretisation, V: float = 1.0, petsc_options=None):
+    def __init__(self, thread: Thread, disc: Discretisation, V: float = 1.0, petsc_options=None,
+                 laid: bool = False):
         check_terms(thread.terms, required=("gravity", "stretching", "bending", "twist"), allowed=ALLOWED_TERMS)
         if thread.contact != "glued":
             raise ValueError(f"the belt contact is glued; contact={thread.contact!r} is not supported")
-        rod = self.rod = RodProblem(thread, disc, STATE, "lab", extra_constants={"V": float(V)},
-                                    time_dependent=True, flux="q")
+        rod = self.rod = RodProblem(thread, disc, STATE + (LAID if laid else []), "lab",
+                                    extra_constants={"V": float(V)}, time_dependent=True, flux="q")
         R, c, b = rod.R, rod.c, rod.bvp
         L, q = R.L, b["q"]
         U = R.U
@@ -94,7 +104,15 @@ class QuasiStaticRod:
         rhs["L"] = 0.0 * L
         rhs["q"] = -L * A_t / R.Q
         dirichlet = {**conditions.nozzle(c), "q": 0.0}
-        rod.assemble(rhs, dirichlet, conditions.belt(R, c, c.V), petsc_options)
+        contact = conditions.belt(R, c, c.V)
+        if laid:
+            ut, i = rod.ut, b.index
+            laying = U - ut[i["L"]]                      # W(L) - dL/dt
+            for nm in LAID:
+                rhs[nm] = 0.0 * b[nm]
+            contact["Vl"] = ut[i["Vl"]] - R.A * laying / R.Q
+            contact["Ll"] = ut[i["Ll"]] - laying
+        rod.assemble(rhs, dirichlet, contact, petsc_options)
         self.F = rod.F
         self.bvp, self.c, self.ut, self.solver = b, c, rod.ut, rod.solver
 

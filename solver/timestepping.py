@@ -1,0 +1,300 @@
+r"""Time integration of implicit DAEs :math:`F(t, y, \dot y) = 0` from dolfinx forms with PETSc TS.
+
+The residual is one compiled form in which a Function ``ut`` stands for :math:`\dot y`
+(linear in it), with Dirichlet rows; the Jacobian that TS asks for is the single form
+
+.. math:: J = \partial F/\partial y + a\,\partial F/\partial\dot y ,
+
+with the shift :math:`a` a Constant, compiled once. The integrator is PETSc's variable-step
+BDF (``TSBDF``, order 2 by default: A-stable, stiffly accurate for the algebraic rows) with
+its local error estimate and the basic step adaptor; steps are taken one at a time
+(:meth:`TSIntegrator.step`), so the scene between the steps can observe the state, locate
+events on TS's own dense output (:meth:`TSIntegrator.interpolate`) and restart from a
+changed state (:meth:`TSIntegrator.restart`). The scene's events and outputs stay out of
+this module (it is generic).
+
+**Jacobian reuse.** Assembling and factorising the Jacobian costs far more than a residual
+(measured on the 18-field rod, P3, 40 cells: residual 0.05 ms, Jacobian 3.3 ms, LU 1.9 ms,
+triangular solves 0.1 ms). The IJacobian callback therefore decides when to refresh: at the
+first call, after a restart or a rejected step, when the shift has changed by more than
+``shift_tol`` relative to the one the matrix was assembled with, or when the current Newton
+solve has already taken ``refresh_after`` iterations (the stale matrix is not good enough
+any more). Otherwise it leaves the matrix untouched, and PETSc keeps its factorisation (the
+operator's state is unchanged). Newton on a stale Jacobian converges linearly; its
+convergence test is absolute on the residual (``newton_atol`` times the square root of the
+number of unknowns), never on the size of the step, so a stalled iteration cannot pass for
+a converged one.
+
+Error control weighs each unknown with ``atol + rtol |y|``; the algebraic unknowns of a DAE
+(forces, moments, rates) can be left out of it by a huge ``atol`` (see ``atol`` below), as
+DASSL recommends for the higher-index parts.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from solver.errors import SolveError
+
+
+@dataclass
+class StepStats:
+    """Counters and the split of the wall time (seconds) of an integration."""
+
+    steps: int = 0
+    rejected: int = 0
+    newton_iterations: int = 0
+    newton_failures: int = 0
+    residuals: int = 0
+    jacobians: int = 0
+    restarts: int = 0
+    t_residual: float = 0.0
+    t_jacobian: float = 0.0
+    t_total: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """JSON-ready."""
+        d = dict(self.__dict__)
+        d.update(d.pop("extra"))
+        return d
+
+
+class TSIntegrator:
+    """PETSc TS (BDF) on a dolfinx residual ``F(u, ut)`` (see the module docstring).
+
+    Args:
+        F: the residual (UFL), linear in ``ut``.
+        u: the unknown Function (its vector is the TS solution).
+        ut: the Function standing for the time derivative.
+        bcs: Dirichlet conditions (time independent).
+        rtol: relative tolerance of the local error estimate.
+        atol: absolute tolerance: a number, or an array over the dofs (use a huge value to
+            leave an unknown out of the error control).
+        order: BDF order (1..6; 2 by default).
+        dt0: first step.
+        dt_min, dt_max: step limits.
+        newton_atol: absolute residual tolerance of Newton per square root of the number of
+            unknowns.
+        max_newton: Newton iterations per step before the attempt is rejected.
+        refresh_after: refresh the Jacobian once Newton has taken this many iterations.
+        shift_tol: refresh when the shift changed by more than this fraction.
+        petsc_options: extra options (e.g. ``{"ts_bdf_order": 3}``), applied last.
+    """
+
+    def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
+                 dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
+                 refresh_after: int = 2, shift_tol: float = 0.3, petsc_options=None):
+        import ufl
+        from dolfinx import fem
+        from dolfinx.fem import petsc as fpetsc
+
+        from solver.errors import ParameterError
+
+        self._fp = fpetsc
+        self.u, self.ut, self.bcs = u, ut, bcs
+        V = u.function_space
+        self.shift = fem.Constant(V.mesh, PETSc.ScalarType(1.0))
+        du = ufl.TrialFunction(V)
+        J = ufl.derivative(F, u, du) + self.shift * ufl.derivative(F, ut, du)
+        self.F_form, self.J_form = fem.form(F), fem.form(J)
+        self.b = fpetsc.create_vector(self.F_form)
+        self.A = fpetsc.create_matrix(self.J_form)
+        self.stats = StepStats()
+        self._J_shift = None
+        self._force_refresh = True
+        self.max_newton, self.refresh_after, self.shift_tol = max_newton, refresh_after, shift_tol
+
+        comm = V.mesh.comm
+        ts = self.ts = PETSc.TS().create(comm)
+        ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
+        ts.setType(PETSc.TS.Type.BDF)
+        ts.setEquationType(PETSc.TS.EquationType.DAE_IMPLICIT_INDEX1)
+        ts.setIFunction(self._ifunction, self.b)
+        ts.setIJacobian(self._ijacobian, self.A)
+        ts.setTime(0.0)
+        ts.setTimeStep(dt0)
+        ts.setMaxSteps(10**9)
+        ts.setMaxTime(np.inf)
+        ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
+        ts.setMaxSNESFailures(-1)           # a failed Newton solve rejects the step, it does not abort
+        ts.setMaxStepRejections(-1)
+        n = self.b.getSize()
+        self.n = n
+        self._atol_vec = None
+        if np.ndim(atol) == 0:
+            ts.setTolerances(rtol=rtol, atol=float(atol))
+        else:
+            self._atol_vec = self.b.duplicate()
+            self._atol_vec.getArray()[:] = np.asarray(atol, dtype=float)
+            ts.setTolerances(rtol=rtol, atol=self._atol_vec)
+        prefix = f"belt{id(self)}_"
+        ts.setOptionsPrefix(prefix)
+        opts = PETSc.Options()
+        merged = {"ts_bdf_order": order, "ts_adapt_type": "basic", "ts_adapt_dt_min": dt_min,
+                  "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
+                  "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton,
+                  "snes_atol": newton_atol * n**0.5, "snes_rtol": 1e-300, "snes_stol": 1e-300,
+                  "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+                  "mat_mumps_icntl_14": 200}
+        merged.update(petsc_options or {})
+        for k, v in merged.items():
+            opts[prefix + k] = v
+        try:
+            ts.setFromOptions()
+            ts.getSNES().setFromOptions()
+            ts.getSNES().getKSP().setFromOptions()
+        except PETSc.Error as e:
+            raise ParameterError(f"PETSc rejected the time-integration options: error code {e.ierr}") from None
+        finally:
+            for k in merged:
+                opts.delValue(prefix + k)
+        self.newton_atol = newton_atol * n**0.5
+        # TS owns its solution vector; the Function is loaded from it for each assembly and
+        # after each step (the callbacks overwrite the Function with stage values)
+        self.y = self.u.vector.copy()
+        self.ts.setSolution(self.y)
+        self._last = (None, None)
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def _ifunction(self, ts, t, x, xdot, F):
+        t0 = time.perf_counter()
+        fp = self._fp
+        x.copy(self.u.vector)
+        xdot.copy(self.ut.vector)
+        self._last = (x, xdot)
+        with F.localForm() as fl:
+            fl.set(0.0)
+        fp.assemble_vector(F, self.F_form)
+        fp.apply_lifting(F, [self.J_form], bcs=[self.bcs], x0=[x], scale=-1.0)
+        F.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc(F, self.bcs, x, -1.0)
+        self.stats.residuals += 1
+        self.stats.t_residual += time.perf_counter() - t0
+
+    def _ijacobian(self, ts, t, x, xdot, a, A, P):
+        it = ts.getSNES().getIterationNumber()
+        stale = (self._J_shift is None or self._force_refresh or it >= self.refresh_after
+                 or abs(a / self._J_shift - 1.0) > self.shift_tol)
+        if not stale:
+            return          # the matrix, and so PETSc's factorisation of it, is kept
+        t0 = time.perf_counter()
+        x.copy(self.u.vector)
+        xdot.copy(self.ut.vector)
+        self.shift.value = a
+        A.zeroEntries()
+        self._fp.assemble_matrix(A, self.J_form, bcs=self.bcs)
+        A.assemble()
+        self._J_shift = a
+        self._force_refresh = False
+        self.stats.jacobians += 1
+        self.stats.t_jacobian += time.perf_counter() - t0
+
+    # -- stepping ----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """The time of the current state."""
+        return float(self.ts.getTime())
+
+    @property
+    def dt(self) -> float:
+        """The step TS proposes next."""
+        return float(self.ts.getTimeStep())
+
+    def step(self) -> None:
+        """One accepted step (TS retries rejected attempts with smaller steps itself).
+
+        Raises:
+            SolveError: the step could not be taken (TS diverged, or the step fell below
+                its minimum); the state is that of the last accepted step.
+        """
+        t0 = time.perf_counter()
+        rej0 = self.ts.getStepRejections()
+        fail0 = self.ts.getSNESFailures()
+        its0 = self.ts.getSNESIterations()
+        keep = self.y.copy()
+        t_keep = self.time
+        try:
+            with np.errstate(all="ignore"):
+                self.ts.step()
+        except PETSc.Error as e:
+            keep.copy(self.y)
+            self.y.copy(self.u.vector)
+            self.ts.setTime(t_keep)
+            raise SolveError(f"time step from t={t_keep:.6g} failed in PETSc TS (error code {e.ierr}; "
+                             f"last step {self.dt:.3g}, {self.ts.getStepRejections() - rej0} rejected attempts)",
+                             str(self.ts.getConvergedReason()), float("nan"), 0) from None
+        finally:
+            keep.destroy()
+        reason = self.ts.getConvergedReason()
+        if reason < 0:
+            self.y.copy(self.u.vector)
+            raise SolveError(f"time step from t={t_keep:.6g} failed: TS reason {reason}", str(reason))
+        self.y.copy(self.u.vector)
+        self._load_rate()
+        st = self.stats
+        rej = self.ts.getStepRejections() - rej0
+        st.steps += 1
+        st.rejected += rej
+        st.newton_failures += self.ts.getSNESFailures() - fail0
+        st.newton_iterations += self.ts.getSNESIterations() - its0
+        if rej:
+            self._force_refresh = True
+        st.t_total += time.perf_counter() - t0
+
+    def _load_rate(self) -> None:
+        """Put the time derivative of the accepted state into ``ut``.
+
+        The last residual TS evaluated is, when it was at the accepted state, Newton's
+        convergence check there, and its ``xdot`` is the BDF derivative of that state;
+        otherwise the derivative of TS's interpolation polynomial is used (a second-order
+        one-sided difference of it over 1e-5 of the step: relative error about 1e-10).
+        """
+        x, xdot = self._last
+        if x is not None and np.array_equal(x.getArray(), self.y.getArray()):
+            xdot.copy(self.ut.vector)
+            return
+        t, h = self.time, 1e-5 * max(self.dt, 1e-12)
+        y0 = self.y.getArray()
+        self.ut.x.array[:] = (3.0 * y0 - 4.0 * self.interpolate(t - h) + self.interpolate(t - 2 * h)) / (2 * h)
+
+    def interpolate(self, t: float) -> np.ndarray:
+        """TS's dense output (the BDF interpolation polynomial) at ``t`` within the last step."""
+        v = self.y.duplicate()
+        self.ts.interpolate(t, v)
+        out = v.getArray().copy()
+        v.destroy()
+        return out
+
+    def restart(self, t: float, y: np.ndarray, dt: float) -> None:
+        """Continue from the state ``y`` at time ``t`` (the history is dropped: BDF restarts at order 1)."""
+        self.u.x.array[:] = y
+        self.y.getArray()[:] = y
+        self.ts.setTime(t)
+        self.ts.setTimeStep(dt)
+        self.ts.restartStep()
+        self._force_refresh = True
+        self.stats.restarts += 1
+
+    def residual_norm(self) -> float:
+        """The norm of F(y, ydot) at the current state with the time derivative last used."""
+        F = self.b.duplicate()
+        x, xdot = self.u.vector.copy(), self.ut.vector.copy()
+        self._ifunction(self.ts, self.time, x, xdot, F)
+        x.destroy()
+        xdot.destroy()
+        nrm = float(F.norm())
+        F.destroy()
+        return nrm
+
+    def destroy(self) -> None:
+        """Free the PETSc objects."""
+        self.ts.destroy()
+        self.y.destroy()
+        self.A.destroy()
+        self.b.destroy()
+        if self._atol_vec is not None:
+            self._atol_vec.destroy()

@@ -189,16 +189,10 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
         "wall_time_s": t_branch, "converged": True,
     }
     write_json(out / "params.json", summary["params"])
-    files = ["branch.csv", "summary.json", "params.json", "profiles/"]
-    if p.plots:
-        from postprocess.dragged_plots import plot_branch, plot_radius_profiles
-        plot_branch(data, U_c, out / "branch.png", f"dragged thread H={th.H:.3g}: U_c={U_c:.4g}")
-        plot_radius_profiles(steady_prof, profiles, th.a0, U_c, out / "radius_profiles.png",
-                             f"a(z): dragged vs steady coiling, H={th.H:.3g}",
-                             meanders=[(m["V"], m["profile"]) for m in meanders if "profile" in m])
-        files += ["branch.png", "radius_profiles.png"]
-    summary["files"] = files
+    summary["files"] = ["branch.csv", "summary.json", "params.json", "profiles/"]
     write_json(out / "summary.json", summary)
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "dragged_sweep", draw=p.plots))
     print(f"dragged sweep H={th.H:g}: {len(rows)} points, V/U_c from {V[0] / U_c:.3g} to {V[-1] / U_c:.3g} "
           f"(U_c = {U_c:.6g}), {t_branch:.1f} s")
     for m in meanders:

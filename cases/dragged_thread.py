@@ -16,7 +16,8 @@ curls back before it is laid, i.e. a backward heel), ``heel_length`` = x_c - min
 Writes ``summary.json`` (contact_x, L, U_contact, a_contact, heel measures, tension at the
 belt, converged, power_balance, V/U_c with U_c from the steady-coiling solver unless
 ``--no-compare-coiling``), ``params.json``, ``profile.csv``, ``thread.vtu``/``thread.xdmf``,
-``shape.png`` (side view and heel close-up), ``thread.png`` (3D) and ``radius_profile.png``.
+``steady_coiling_profile.csv`` (the reference), ``shape.png`` (side view and heel close-up),
+``thread.png`` (3D) and ``radius_profile.png``.
 """
 from __future__ import annotations
 
@@ -107,19 +108,13 @@ def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     write_json(out / "params.json", summary["params"])
     write_profile(out, prof)
     files = write_thread_fields(out, prof)
-    if p.plots:
-        from postprocess.dragged_plots import plot_radius_profiles, plot_shape
-        from postprocess.render import render_thread
-        ttl = f"dragged thread H={th.H:.3g} V={V:.4g}: x_c={res.contact_x:.4g}, L={res.L:.4g}"
-        plot_shape(prof, out / "shape.png", ttl)
-        render_thread(prof, out / "thread.png", ttl)
-        files += ["shape.png", "thread.png"]
-        if steady_prof is not None:
-            plot_radius_profiles(steady_prof, [(V, prof)], th.a0, summary["U_c"], out / "radius_profile.png",
-                                 f"a(z), H={th.H:.3g}")
-            files.append("radius_profile.png")
+    if steady_prof is not None:
+        write_profile(out, steady_prof, "steady_coiling_profile")
+        files.append("steady_coiling_profile.csv")
     summary["files"] = sorted(["summary.json", "params.json", "profile.csv", *files])
     write_json(out / "summary.json", summary)
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "dragged_thread", draw=p.plots))
     _report(summary)
     return summary
 

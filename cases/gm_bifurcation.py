@@ -74,9 +74,8 @@ def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
                    corrections=dg.corrections, wall_time_s=wall)
     write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    if p.plots:
-        from postprocess.gm_plots import plot_diagram
-        plot_diagram(ctx.out)
+    from postprocess import plot_folder
+    summary.update(plot_folder(ctx.out, "gm_bifurcation", draw=p.plots))
     return summary
 
 

@@ -116,9 +116,8 @@ def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
     summary["wall_time_s"] = dict(find_and_refine=t_find, total=time.perf_counter() - t0)
     write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    if p.plots:
-        from postprocess.gm_plots import plot_orbit
-        plot_orbit(ctx.out)
+    from postprocess import plot_folder
+    summary.update(plot_folder(ctx.out, "gm_orbit", draw=p.plots))
     return summary
 
 

@@ -139,9 +139,8 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
                    resumed_values=resumed)
     write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    if p.plots:
-        from postprocess.gm_plots import plot_sweep
-        plot_sweep(ctx.out)
+    from postprocess import plot_folder
+    summary.update(plot_folder(ctx.out, "gm_sweep", draw=p.plots))
     return summary
 
 

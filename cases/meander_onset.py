@@ -16,7 +16,8 @@ eigenvalue with an eigenvector entirely out of plane.
 
 Writes ``summary.json`` (V_c, U_c, V_c_over_U_c, omega_c, Omega_c, omega_over_Omega_c,
 lambda at onset, d Re(lambda)/dV there, symmetry checks, timings), ``params.json``,
-``scan.csv`` (leading eigenvalues of both families against V), ``spectrum.csv`` (the
+``scan.csv`` (leading eigenvalues of both families against V), ``scan_eigenvalues.csv``
+(V, V_over_U_c, family, re, im: all eigenvalues computed in the scan), ``spectrum.csv`` (the
 eigenvalues at V_c), ``mode.csv`` (the onset eigenvector along the thread), and
 ``growth.png``, ``spectrum.png``, ``mode.png``.
 """
@@ -172,6 +173,10 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
                           li.real, abs(li.imag)])
     scan_cols = ["V", "V_over_U_c", "re_out", "im_out", "re_out_any", "im_out_any", "re_in", "im_in"]
     write_csv(out / "scan.csv", scan_cols, scan_rows)
+    # every computed eigenvalue of the scan (not only the leading ones): growth.png follows each mode
+    write_csv(out / "scan_eigenvalues.csv", ["V", "V_over_U_c", "family", "re", "im"],
+              [[s["V"], s["V"] / U_c, fam, lam.real, lam.imag] for s in o.scan for fam in ("out", "in")
+               for lam in s[fam]])
     spec_rows = [["out", lam.real, lam.imag] for lam in sp.out] + [["in", lam.real, lam.imag] for lam in sp.inp]
     write_csv(out / "spectrum.csv", ["family", "re", "im"], spec_rows)
     steady = stab.steady.profiles(stab.disc.degree + 1)
@@ -200,17 +205,10 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
         "wall_time_s": t_all,
     }
     write_json(out / "params.json", summary["params"])
-    files = ["summary.json", "params.json", "scan.csv", "spectrum.csv", "mode.csv"]
-    if p.plots:
-        from postprocess.dragged_plots import plot_growth, plot_mode, plot_spectrum
-        data = {c: np.array([r[k] for r in scan_rows]) for k, c in enumerate(scan_cols)}
-        plot_growth(data, U_c, o.V_c, out / "growth.png", f"leading eigenvalues, H={th.H:g}")
-        plot_spectrum({"out": sp.out, "in": sp.inp}, out / "spectrum.png",
-                      f"spectrum at V_c={o.V_c:.5g} (H={th.H:g})")
-        plot_mode(mode_cols, steady, lam_c, out / "mode.png", f"meander mode at onset, omega_c={abs(lam_c.imag):.4g}")
-        files += ["growth.png", "spectrum.png", "mode.png"]
-    summary["files"] = files
+    summary["files"] = ["summary.json", "params.json", "scan.csv", "scan_eigenvalues.csv", "spectrum.csv", "mode.csv"]
     write_json(out / "summary.json", summary)
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "meander_onset", draw=p.plots))
     print(f"meander onset H={th.H:g}: V_c = {o.V_c:.8g}, U_c = {U_c:.8g}, V_c/U_c = {o.V_c / U_c:.6f}")
     print(f"  omega_c = {abs(lam_c.imag):.6g}, Omega_c = {Om_c:.6g}, omega_c/Omega_c = {abs(lam_c.imag) / Om_c:.5f};"
           f" dRe(lambda)/dV = {dRe_dV:.4g}")

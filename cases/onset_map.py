@@ -174,15 +174,10 @@ def run(p: OnsetMapParams, ctx: registry.RunContext) -> dict:
         "converged": not failed,
     }
     write_json(out / "params.json", params)
-    files = ["onset_map.csv", "summary.json", "params.json"]
-    if p.plots:
-        from postprocess.dragged_plots import plot_onset_map
-        data = {c: np.array([r[c] for r in rows], dtype=float) for c in COLUMNS}
-        plot_onset_map(data, out / "onset_map.png",
-                       f"onset of meandering vs steady coiling (a0={p.a0:g}, U0={p.U0:g}); {mode}")
-        files.append("onset_map.png")
-    summary["files"] = files
+    summary["files"] = ["onset_map.csv", "summary.json", "params.json"]
     write_json(out / "summary.json", summary)
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "onset_map", draw=p.plots))
     print(f"onset map: {len(rows)} heights {p.H_min:g}..{p.H_max:g}, {mode}, {wall:.1f} s")
     print(f"  V_c/U_c in [{summary['V_c_over_U_c_min']:.4f}, {summary['V_c_over_U_c_max']:.4f}] "
           f"(mean {summary['V_c_over_U_c_mean']:.4f}); omega_c/Omega_c in "

@@ -76,16 +76,10 @@ def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     write_json(out / "params.json", {**as_dict(p), **record})
     write_profile(out, prof)
     files = write_thread_fields(out, prof)
-    if p.plots:
-        from postprocess.render import render_heel, render_thread
-        from postprocess.rod_plots import plot_radius_profile
-        ttl = f"steady coiling H={th.H:.3g} a0={th.a0:.3g} U0={th.U0:.3g}: U_c={res.U_c:.4g}"
-        plot_radius_profile(prof, th.a0, out / "radius_profile.png", ttl)
-        render_thread(prof, out / "thread.png", ttl)
-        render_heel(prof, out / "coil.png", f"coil close-up: R_c={res.R_c:.4g}, Omega_c={res.Omega_c:.4g}")
-    summary["files"] = sorted(["summary.json", "params.json", "profile.csv", *files]
-                              + (["radius_profile.png", "thread.png", "coil.png"] if p.plots else []))
+    summary["files"] = sorted(["summary.json", "params.json", "profile.csv", *files])
     write_json(out / "summary.json", summary)
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "steady_coiling", draw=p.plots))
     _report(summary)
     return summary
 

@@ -148,10 +148,8 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
                "params": {**as_dict(p), **record}}
     write_json(out / "params.json", {**as_dict(p), **record})
     write_json(out / "summary.json", summary)
-    if p.plots:
-        from postprocess.rod_plots import plot_uc_curve
-        plot_uc_curve(data, out / "uc_curve.png",
-                      f"a0={th.a0:.3g}, U0={th.U0:.3g}, terms: {', '.join(th.terms)}")
+    from postprocess import plot_folder
+    summary.update(plot_folder(out, "uc_curve", draw=p.plots))
     print(f"uc_curve: {len(rows)} points, H in [{H.min():.4g}, {H.max():.4g}], {summary['method']},"
           f" {t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
           f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}")

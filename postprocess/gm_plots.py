@@ -16,13 +16,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from solver.results import read_csv  # noqa: E402
+from postprocess.figures import pyplot, save, summary
+from solver.results import read_csv
 
 COLORS = dict(steady_coiling="#b2182b", translated_coiling="#d6604d", alternating_loops="#1b7837",
               W_pattern="#e08214", meanders="#2166ac", straight="#777777",
@@ -44,33 +41,34 @@ def _color(name: str) -> str:
 
 
 def plot_orbit(folder: Path) -> Path:
-    """Orbit and trace of a ``gm_orbit`` result."""
+    """Orbit and trace of a ``gm_orbit`` result (the trace, long and thin, spans the width)."""
     folder = Path(folder)
-    summ = json.loads((folder / "summary.json").read_text())
+    summ = summary(folder)
     tr = read_csv(folder / "trace.csv")
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw=dict(width_ratios=[1, 2.2]))
+    fig = pyplot().figure(figsize=(11, 6.2))
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.5, 1], width_ratios=[1, 1.6])
+    a1, a2 = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, :])
+    c = _color(summ["pattern"])
     if (folder / "orbit.csv").exists():
         orb = read_csv(folder / "orbit.csv")
-        a1.plot(orb["x"], orb["y"], color=_color(summ["pattern"]), lw=1.5)
-        a1.plot(orb["x"][:1], orb["y"][:1], "ko", ms=3)
-    a1.plot([0], [0], "k+", ms=10)
+        a1.plot(orb["x"], orb["y"], color=c, lw=1.5)
+        a1.plot(orb["x"][:1], orb["y"][:1], "ko", ms=3, label="start of the period")
+    a1.plot([0], [0], "k+", ms=10, label="nozzle axis")
     a1.set_aspect("equal")
+    a1.legend(fontsize=7, loc="best")
     a1.set_xlabel("x / R_c")
     a1.set_ylabel("y / R_c")
-    a1.set_title("orbit r(s) of the contact point")
-    a2.plot(tr["qx"], tr["qy"], color=_color(summ["pattern"]), lw=1.2)
+    a1.set_title("orbit r(s) of the contact point (nozzle frame)", fontsize=10)
+    a2.plot(tr["qx"], tr["qy"], color=c, lw=1.2)
     a2.set_aspect("equal")
     a2.set_xlabel("x / R_c (belt moves to +x)")
-    a2.set_title("deposited trace q(s, t)")
+    a2.set_ylabel("y / R_c")
+    a2.set_title("deposited trace q(s, t) on the belt (belt frame)", fontsize=10)
     T = summ.get("period")
-    per = f", T = {T:.5f} = {summ['period_over_coil']:.4f} x 2 pi" if T else ""
+    per = f", T = {T:.5f} R_c/U_c = {summ['period_over_coil']:.4f} x 2 pi" if T else ""
     stab = "stable" if summ.get("stable") else "unstable"
-    fig.suptitle(f"v = V/U_c = {summ['v']:g}: {summ['pattern']}{per} ({stab})")
-    fig.tight_layout()
-    out = folder / "orbit.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, folder / "orbit.png", f"geometrical model, v = V/U_c = {summ['v']:g}: {summ['pattern']}{per}"
+                f" ({stab})", dpi=110)
 
 
 def plot_sweep(folder: Path) -> Path:
@@ -79,6 +77,7 @@ def plot_sweep(folder: Path) -> Path:
     iv = json.loads((folder / "intervals.json").read_text())
     up = read_csv(folder / "sweep_up.csv")
     dn = read_csv(folder / "sweep_down.csv")
+    plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
                                  gridspec_kw=dict(height_ratios=[1, 1.8]))
     for row, (key, arrow) in enumerate((("up", "increasing v  ->"), ("down", "<-  decreasing v"))):
@@ -102,12 +101,7 @@ def plot_sweep(folder: Path) -> Path:
     a2.set_ylabel("period / 2 pi  (^ up, v down)")
     a2.set_xlabel("v = V / U_c")
     a2.set_xlim(-0.02, 1.1)
-    fig.suptitle("quasi-static sweeps of the geometrical model")
-    fig.tight_layout()
-    out = folder / "hysteresis.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save(fig, folder / "hysteresis.png", "quasi-static sweeps of the geometrical model", dpi=110)
 
 
 def plot_diagram(folder: Path) -> Path:
@@ -115,7 +109,7 @@ def plot_diagram(folder: Path) -> Path:
     folder = Path(folder)
     br = read_csv(folder / "branches.csv")
     bifs = json.loads((folder / "bifurcations.json").read_text())
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 8), sharex=True)
+    fig, (a1, a2) = pyplot().subplots(2, 1, figsize=(10, 8), sharex=True)
     names = list(dict.fromkeys(br["branch"].tolist()))
     for name in names:
         sel = br["branch"] == name
@@ -139,14 +133,21 @@ def plot_diagram(folder: Path) -> Path:
         a1.plot(b["v"], amp, MARKERS[b["type"]], color="k", mfc="none", ms=7, label=lab)
         a2.plot(b["v"], b["period"] / (2 * np.pi), MARKERS[b["type"]], color="k", mfc="none", ms=7)
     a1.set_ylabel("amplitude (max y - min y)/2  [R_c]")
-    a2.set_ylabel("period / 2 pi")
-    a2.set_yscale("log")
+    a2.set_ylabel("period / 2 pi  (log scale)")
+    _log_ticks(a2)
     a2.set_xlabel("v = V / U_c")
     a1.legend(fontsize=7, ncol=3, loc="upper left")
     a1.set_xlim(0, 1)
-    fig.suptitle("geometrical model: periodic branches (stable solid, unstable dashed)")
-    fig.tight_layout()
-    out = folder / "bifurcation_diagram.png"
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    for a in (a1, a2):
+        a.grid(alpha=0.3, which="major")
+    return save(fig, folder / "bifurcation_diagram.png",
+                "geometrical model: periodic branches (stable solid, unstable dashed)", dpi=110)
+
+
+def _log_ticks(ax) -> None:
+    """A log axis labelled at 1, 2, 3 and 5 times the powers of ten (not only at the decades)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())

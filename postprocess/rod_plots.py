@@ -1,55 +1,57 @@
-"""Matplotlib pictures of rod solutions: radius profile a(z), the U_c(H) curve."""
+"""Matplotlib pictures of steady coiling: the radius profile a(z) and the U_c(H) curve.
+
+Each function reads a results folder and writes one PNG into it.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+from postprocess.figures import FREQ, LEN, SPEED, axes_style, pyplot, save, summary, thread_inputs
+from solver.results import read_csv
 
 
-def plot_radius_profile(prof: dict, a0: float, path: Path, title: str = "", others=()) -> None:
-    """a(z)/a0 against height z (the seed's Fig. 2 axes); ``others`` = [(label, prof), ...]."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(4.2, 4.8))
-    ax.plot(np.asarray(prof["a"]) / a0, prof["z"], "k-", lw=2, label="steady coiling")
-    for label, p in others:
-        ax.plot(np.asarray(p["a"]) / a0, p["z"], "--", lw=1.2, label=label)
-    ax.set_xlabel("a / a0")
-    ax.set_ylabel("z  [(nu^2/g)^(1/3)]")
-    ax.set_xlim(left=0)
-    ax.set_ylim(bottom=0)
-    ax.grid(alpha=0.3)
-    if others:
-        ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+def plot_radius_profile(folder: Path) -> Path:
+    """``radius_profile.png`` of ``steady_coiling``: a(z)/a0 against the height (seed Fig. 2 axes)."""
+    folder = Path(folder)
+    summ = summary(folder)
+    th = thread_inputs(summ)
+    prof = read_csv(folder / "profile.csv")
+    fig, ax = pyplot().subplots(figsize=(4.2, 4.8))
+    radius_panel(ax, [(prof["z"], prof["a"], dict(color="k", lw=2, label="steady coiling"))], th["a0"])
+    ax.set_title(f"steady coiling H={th['H']:.3g} a0={th['a0']:.3g} U0={th['U0']:.3g}: U_c={summ['U_c']:.4g}",
+                 fontsize=9)
+    return save(fig, folder / "radius_profile.png")
 
 
-def plot_uc_curve(data: dict, path: Path, title: str = "") -> None:
-    """U_c(H) with the free-fall speed, and Omega_c(H), R_c(H)."""
-    plt = _plt()
+def plot_uc_curve(folder: Path) -> Path:
+    """``uc_curve.png``: U_c(H) with the free-fall speed, Omega_c(H) and R_c(H); folds marked."""
+    folder = Path(folder)
+    summ = summary(folder)
+    th = thread_inputs(summ)
+    data = read_csv(folder / "uc_curve.csv")
+    plt = pyplot()
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
-    H = np.asarray(data["H"])
+    H = data["H"]
     axs[0].plot(H, data["U_c"], "b.-", label="U_c = R_c Omega_c (FE)")
     axs[0].plot(H, data["free_fall_speed"], "k--", label="free-fall speed (vertical thread)")
-    axs[0].set_ylabel("speed [(nu g)^(1/3)]")
-    axs[0].legend(fontsize=8)
     axs[1].plot(H, data["Omega_c"], "r.-")
-    axs[1].set_ylabel("Omega_c [(g^2/nu)^(1/3)]")
     axs[2].plot(H, data["R_c"], "g.-")
-    axs[2].set_ylabel("R_c [(nu^2/g)^(1/3)]")
-    for ax in axs:
-        ax.set_xlabel("H")
-        ax.grid(alpha=0.3)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    for ax, ylab in zip(axs, (f"speed  [{SPEED}]", f"Omega_c  [{FREQ}]", f"R_c  [{LEN}]")):
+        for k, f in enumerate(summ.get("folds_in_H", [])):
+            ax.axvline(f, color="0.5", ls=":", lw=1, label="fold in H" if k == 0 and ax is axs[0] else None)
+        axes_style(ax, f"H  [{LEN}]", ylab)
+    axs[0].legend(fontsize=8)
+    terms = summ.get("params", {}).get("terms", [])
+    return save(fig, folder / "uc_curve.png",
+                f"a0={th['a0']:.3g}, U0={th['U0']:.3g}, terms: {', '.join(terms)}")
+
+
+def radius_panel(ax, curves, a0: float) -> None:
+    """a/a0 against z for ``curves`` = [(z, a, matplotlib style dict), ...], axes from 0."""
+    for z, a, style in curves:
+        ax.plot(np.asarray(a) / a0, z, **style)
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    axes_style(ax, "a / a0", f"z  [{LEN}]", legend=True)

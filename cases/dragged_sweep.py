@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cases.dragged_thread import H_RANGE, check_dragged_params, steady_coiling_reference
+from postprocess import plot_folder
 from solver import registry
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_columns, write_csv, write_json
@@ -190,9 +191,7 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     }
     write_json(out / "params.json", summary["params"])
     summary["files"] = ["branch.csv", "summary.json", "params.json", "profiles/"]
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "dragged_sweep", draw=p.plots))
+    summary = plot_folder(out, "dragged_sweep", summary, draw=p.plots)
     print(f"dragged sweep H={th.H:g}: {len(rows)} points, V/U_c from {V[0] / U_c:.3g} to {V[-1] / U_c:.3g} "
           f"(U_c = {U_c:.6g}), {t_branch:.1f} s")
     for m in meanders:

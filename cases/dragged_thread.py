@@ -25,6 +25,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+from postprocess import plot_folder
 from solver import registry
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_json
@@ -111,10 +112,8 @@ def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     if steady_prof is not None:
         write_profile(out, steady_prof, "steady_coiling_profile")
         files.append("steady_coiling_profile.csv")
-    summary["files"] = sorted(["summary.json", "params.json", "profile.csv", *files])
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "dragged_thread", draw=p.plots))
+    files = sorted(["summary.json", "params.json", "profile.csv", *files])
+    summary = plot_folder(out, "dragged_thread", {**summary, "files": files}, draw=p.plots)
     _report(summary)
     return summary
 

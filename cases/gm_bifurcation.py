@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
 from solver.params import Range, as_dict, param
@@ -72,11 +73,8 @@ def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
                                   found_by=sorted(b.found_by), ends=b.ends) for b in dg.branches],
                    bifurcations=[b.as_dict() for b in bifs], seeds=dg.seeds,
                    corrections=dg.corrections, wall_time_s=wall)
-    write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    from postprocess import plot_folder
-    summary.update(plot_folder(ctx.out, "gm_bifurcation", draw=p.plots))
-    return summary
+    return plot_folder(ctx.out, "gm_bifurcation", summary, draw=p.plots)
 
 
 registry.register("gm_bifurcation", "geometrical model: continuation of periodic branches, Floquet stability, "

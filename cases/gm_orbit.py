@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
@@ -114,11 +115,8 @@ def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
     q = trace(traj, s, p.v)
     write_columns(ctx.out / "trace.csv", dict(s=s, qx=q[:, 0], qy=q[:, 1], x=traj[:, 0], y=traj[:, 1]))
     summary["wall_time_s"] = dict(find_and_refine=t_find, total=time.perf_counter() - t0)
-    write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    from postprocess import plot_folder
-    summary.update(plot_folder(ctx.out, "gm_orbit", draw=p.plots))
-    return summary
+    return plot_folder(ctx.out, "gm_orbit", summary, draw=p.plots)
 
 
 registry.register("gm_orbit", "geometrical model: attracting periodic orbit at v = V/U_c, Floquet multipliers, pattern",

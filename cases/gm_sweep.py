@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
@@ -137,11 +138,8 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     summary = dict(case="gm_sweep", law=law.describe(), params=as_dict(p), intervals=iv,
                    failed_v=failed, wall_time_s=wall, orbits=len(up) + len(down),
                    resumed_values=resumed)
-    write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
-    from postprocess import plot_folder
-    summary.update(plot_folder(ctx.out, "gm_sweep", draw=p.plots))
-    return summary
+    return plot_folder(ctx.out, "gm_sweep", summary, draw=p.plots)
 
 
 def _down_start(last_up: _Row) -> np.ndarray:

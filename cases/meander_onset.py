@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cases.dragged_thread import H_RANGE, check_dragged_params, steady_coiling_reference
+from postprocess import plot_folder
 from solver import registry
 from solver.errors import SolveError
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
@@ -206,9 +207,7 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
     }
     write_json(out / "params.json", summary["params"])
     summary["files"] = ["summary.json", "params.json", "scan.csv", "scan_eigenvalues.csv", "spectrum.csv", "mode.csv"]
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "meander_onset", draw=p.plots))
+    summary = plot_folder(out, "meander_onset", summary, draw=p.plots)
     print(f"meander onset H={th.H:g}: V_c = {o.V_c:.8g}, U_c = {U_c:.8g}, V_c/U_c = {o.V_c / U_c:.6f}")
     print(f"  omega_c = {abs(lam_c.imag):.6g}, Omega_c = {Om_c:.6g}, omega_c/Omega_c = {abs(lam_c.imag) / Om_c:.5f};"
           f" dRe(lambda)/dV = {dRe_dV:.4g}")

@@ -37,6 +37,7 @@ import numpy as np
 from cases.dragged_thread import H_RANGE
 from cases.meander_onset import MeanderOnsetParams
 from cases.meander_onset import _check as _check_onset
+from postprocess import plot_folder
 from solver import registry
 from solver.errors import SolveError
 from solver.params import ParameterError, Range, as_dict, param
@@ -175,9 +176,7 @@ def run(p: OnsetMapParams, ctx: registry.RunContext) -> dict:
     }
     write_json(out / "params.json", params)
     summary["files"] = ["onset_map.csv", "summary.json", "params.json"]
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "onset_map", draw=p.plots))
+    summary = plot_folder(out, "onset_map", summary, draw=p.plots)
     print(f"onset map: {len(rows)} heights {p.H_min:g}..{p.H_max:g}, {mode}, {wall:.1f} s")
     print(f"  V_c/U_c in [{summary['V_c_over_U_c_min']:.4f}, {summary['V_c_over_U_c_max']:.4f}] "
           f"(mean {summary['V_c_over_U_c_mean']:.4f}); omega_c/Omega_c in "

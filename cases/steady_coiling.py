@@ -19,6 +19,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+from postprocess import plot_folder
 from solver import registry
 from solver.params import as_dict, param
 from solver.results import write_json
@@ -77,9 +78,7 @@ def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     write_profile(out, prof)
     files = write_thread_fields(out, prof)
     summary["files"] = sorted(["summary.json", "params.json", "profile.csv", *files])
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "steady_coiling", draw=p.plots))
+    summary = plot_folder(out, "steady_coiling", summary, draw=p.plots)
     _report(summary)
     return summary
 

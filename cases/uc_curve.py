@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from postprocess import plot_folder
 from solver import registry
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_csv, write_json
@@ -147,9 +148,7 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
                                       "max": float(np.max(data["U_c"] / data["free_fall_speed"]))},
                "params": {**as_dict(p), **record}}
     write_json(out / "params.json", {**as_dict(p), **record})
-    write_json(out / "summary.json", summary)
-    from postprocess import plot_folder
-    summary.update(plot_folder(out, "uc_curve", draw=p.plots))
+    summary = plot_folder(out, "uc_curve", summary, draw=p.plots)
     print(f"uc_curve: {len(rows)} points, H in [{H.min():.4g}, {H.max():.4g}], {summary['method']},"
           f" {t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
           f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}")

@@ -18,9 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import LEN, SPEED, TIME, axes_style, pyplot, save, summary, thread_inputs
+from postprocess.figures import LEN, SPEED, TIME, axes_style, load, pyplot, save, thread_inputs
 from postprocess.rod_plots import radius_panel
-from solver.results import read_csv
 
 
 def _speed(summ: dict) -> str:
@@ -30,9 +29,7 @@ def _speed(summ: dict) -> str:
 
 def plot_trace(folder: Path) -> Path:
     """``trace.png``: the laid thread seen from above, in the belt frame."""
-    folder = Path(folder)
-    summ = summary(folder)
-    tr = read_csv(folder / "trace.csv")
+    folder, summ, tr = load(folder, "trace.csv")
     fig, ax = pyplot().subplots(figsize=(10, 3.6))
     ax.plot(tr["x"], tr["y"], "-", color="sienna", lw=1.3)
     ax.set_aspect("equal", adjustable="datalim")
@@ -43,9 +40,7 @@ def plot_trace(folder: Path) -> Path:
 
 def plot_contact_orbit(folder: Path) -> Path:
     """``orbit.png``: the path of the contact point in the nozzle frame, coloured by time."""
-    folder = Path(folder)
-    summ = summary(folder)
-    orb = read_csv(folder / "orbit.csv")
+    folder, summ, orb = load(folder, "orbit.csv")
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 5))
     pts = ax.scatter(orb["x"], orb["y"], c=orb["t"], s=3, cmap="viridis")
@@ -60,10 +55,8 @@ def plot_contact_orbit(folder: Path) -> Path:
 
 def plot_mean_radius(folder: Path) -> Path:
     """``radius_profile.png``: the time-averaged a(z) against steady coiling's (seed Fig. 2)."""
-    folder = Path(folder)
-    summ = summary(folder)
+    folder, summ, d = load(folder, "radius_profile.csv")
     th = thread_inputs(summ)
-    d = read_csv(folder / "radius_profile.csv")
     fig, ax = pyplot().subplots(figsize=(4.6, 5.2))
     radius_panel(ax, [(d["z"], d["a_steady_coiling"], dict(color="k", lw=2.5, label="steady coiling (V=0)")),
                       (d["z"], d["a_mean"], dict(color="C3", ls="--", lw=1.5, label="on the belt, time average"))],

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import FREQ, LEN, SPEED, axes_style, pyplot, round_125, save, summary, thread_inputs
+from postprocess.figures import FREQ, LEN, SPEED, axes_style, load, pyplot, round_125, save, thread_inputs
 from postprocess.rod_plots import radius_panel
 from solver.results import read_csv
 
@@ -73,9 +73,7 @@ def plot_shape(folder: Path) -> Path:
     The centreline ends on z = 0 at the contact and continues as the thread laid on the
     belt; at true scale the thread is drawn with its radius, on a belt surface at z = -a_c.
     """
-    folder = Path(folder)
-    summ = summary(folder)
-    prof = read_csv(folder / "profile.csv")
+    folder, summ, prof = load(folder, "profile.csv")
     lo, hi, top, stretch = heel_window(prof)
     xc, a_c = float(prof["x"][-1]), float(prof["a"][-1])
     reach = max(float(np.ptp(prof["x"])), float(prof["z"][0]))
@@ -113,13 +111,10 @@ def _dragged_label(V: float, U_c: float | None) -> str:
 
 def plot_dragged_radius(folder: Path) -> Path | None:
     """``radius_profile.png`` of ``dragged_thread``: a(z) against steady coiling's (if solved)."""
-    folder = Path(folder)
-    ref = folder / "steady_coiling_profile.csv"
-    if not ref.is_file():
+    if not (Path(folder) / "steady_coiling_profile.csv").is_file():
         return None
-    summ = summary(folder)
+    folder, summ, coil, prof = load(folder, "steady_coiling_profile.csv", "profile.csv")
     th = thread_inputs(summ)
-    coil, prof = read_csv(ref), read_csv(folder / "profile.csv")
     fig, ax = pyplot().subplots(figsize=(4.6, 5.2))
     label = _dragged_label(summ["V"], summ.get("U_c"))
     radius_panel(ax, [(coil["z"], coil["a"], dict(color="k", lw=2.5, label="steady coiling (V=0)")),
@@ -130,9 +125,7 @@ def plot_dragged_radius(folder: Path) -> Path | None:
 
 def plot_branch(folder: Path) -> Path:
     """``branch.png``: contact position, heel angle, belt tension and length against V/U_c."""
-    folder = Path(folder)
-    summ = summary(folder)
-    data = read_csv(folder / "branch.csv")
+    folder, summ, data = load(folder, "branch.csv")
     v = data["V_over_U_c"]
     plt = pyplot()
     fig, axs = plt.subplots(2, 2, figsize=(9, 6.5), sharex=True)
@@ -158,10 +151,8 @@ def plot_radius_profiles(folder: Path) -> Path:
     of the nonlinear meandering runs that stayed above the belt
     (``profiles/meander_V_over_Uc_<v>.csv``, listed in ``summary.json["meanders"]``).
     """
-    folder = Path(folder)
-    summ = summary(folder)
+    folder, summ, coil = load(folder, "profiles/steady_coiling.csv")
     th = thread_inputs(summ)
-    coil = read_csv(folder / "profiles" / "steady_coiling.csv")
     steady = sorted((float(m.group(1)), f) for f in (folder / "profiles").glob("V_over_Uc_*.csv")
                     if (m := _SPEED_FILE.match(f.name)))
     plt = pyplot()
@@ -245,8 +236,7 @@ def plot_growth(folder: Path) -> Path:
     out-of-plane (meandering) family solid with circles, the in-plane family dashed with
     triangles. The onset V_c is where the first out-of-plane mode crosses Re lambda = 0.
     """
-    folder = Path(folder)
-    summ = summary(folder)
+    folder, summ = load(folder)
     v, sets = _scan_sets(folder)
     plt = pyplot()
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(6.4, 7), sharex=True)
@@ -277,9 +267,7 @@ def plot_growth(folder: Path) -> Path:
 
 def plot_spectrum(folder: Path) -> Path:
     """``spectrum.png``: the eigenvalues at V_c in the complex plane, one marker per family."""
-    folder = Path(folder)
-    summ = summary(folder)
-    d = read_csv(folder / "spectrum.csv")
+    folder, summ, d = load(folder, "spectrum.csv")
     fig, ax = pyplot().subplots(figsize=(5.5, 4.5))
     for fam, st, lab in (("out", "bo", "out-of-plane"), ("in", "g^", "in-plane")):
         m = d["family"] == fam
@@ -293,9 +281,7 @@ def plot_spectrum(folder: Path) -> Path:
 
 def plot_mode(folder: Path) -> Path:
     """``mode.png``: the onset eigenvector, |delta y| along the height and top views at four phases."""
-    folder = Path(folder)
-    summ = summary(folder)
-    mode = read_csv(folder / "mode.csv")
+    folder, summ, mode = load(folder, "mode.csv")
     lam = complex(*summ["lambda_c"])
     plt = pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(9.5, 4.4))
@@ -316,9 +302,7 @@ def plot_mode(folder: Path) -> Path:
 
 def plot_onset_map(folder: Path) -> Path:
     """``onset_map.png``: V_c(H) against U_c(H) (seed Fig. 1b's dashed line) and the collapse V_c/U_c."""
-    folder = Path(folder)
-    summ = summary(folder)
-    data = read_csv(folder / "onset_map.csv")
+    folder, summ, data = load(folder, "onset_map.csv")
     plt = pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.2))
     H = data["H"]

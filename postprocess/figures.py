@@ -37,6 +37,13 @@ def summary(folder: Path) -> dict:
     return json.loads((Path(folder) / "summary.json").read_text())
 
 
+def load(folder: Path, *tables: str):
+    """The folder (as a Path), its summary.json, then each CSV table named (paths in the folder)."""
+    from solver.results import read_csv
+    folder = Path(folder)
+    return (folder, summary(folder), *(read_csv(folder / t) for t in tables))
+
+
 def thread_inputs(summ: dict) -> dict:
     """Dimensionless H, a0, U0 of a rod result (SI inputs are converted in ``params.dimensionless``)."""
     prm = summ.get("params", {})

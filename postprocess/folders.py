@@ -1,13 +1,14 @@
 """The postprocess contract: every picture of a case is made from its results folder.
 
-A case writes its CSV/JSON files, then calls :func:`plot_folder` once, with its name. That
-records the name in ``summary.json`` (``"case"``), draws the case's pictures from the
-files (matplotlib in this process; the pyvista renders in a child process, see
-:mod:`postprocess.render`), and records what it drew (``"pictures"``, and appended to
-``"files"`` when the summary lists its files) and any picture that could not be made
-(``"warnings"``: ``"<png> not rendered: <reason>"``). A picture that fails never fails
-the run. Later, ``python -m postprocess FOLDER`` redraws the same pictures from the same
-files.
+A case writes its CSV files (and params.json), then hands its summary to
+:func:`plot_folder` with its name: ``summary = plot_folder(out, "steady_coiling", summary,
+draw=p.plots)``. That writes ``summary.json`` with the name (``"case"``), draws the case's
+pictures from the folder's files (matplotlib in this process; the pyvista renders in a
+child process, see :mod:`postprocess.render`), and records what it drew (``"pictures"``,
+and appended to ``"files"`` when the summary lists its files) and any picture that could
+not be made (``"warnings"``: ``"<png> not rendered: <reason>"``). A picture that fails
+never fails the run. Later, ``python -m postprocess FOLDER`` redraws the same pictures
+from the same files.
 
 :data:`CASES` lists, per case, the files that identify a folder written before the
 ``"case"`` marker existed, its matplotlib pictures and its 3D pictures.
@@ -111,25 +112,33 @@ def _picture_warning(w: str, names) -> bool:
     return any(w.startswith(f"{n} not ") for n in names)
 
 
-def plot_folder(folder: Path, case: str | None = None, *, draw: bool = True) -> dict:
-    """Draw the pictures of a results folder and record them in its summary.json.
+def plot_folder(folder: Path, case: str | None = None, summary: dict | None = None, *, draw: bool = True) -> dict:
+    """Write a case's summary.json, draw its pictures from the folder, and record them.
 
     Args:
         folder: the results folder (for a running case, the folder it is writing).
         case: the case that wrote it; None: from the folder (see :func:`identify`).
-        draw: False records only the case marker (a ``--no-plots`` run), so that the
-            folder can be drawn later with ``python -m postprocess FOLDER``.
+        summary: the case's summary, written to ``summary.json`` (with ``"case"``) before
+            the pictures are drawn from the folder; None: the folder's summary.json is used.
+        draw: False writes only the summary and its case marker (a ``--no-plots`` run), so
+            that the folder can be drawn later with ``python -m postprocess FOLDER``.
 
     Returns:
-        The summary entries it set: ``case``, ``pictures`` (drawn now), ``warnings``
-        (the folder's earlier warnings about other things, then one per picture not
-        made), and ``files`` when the summary lists its files.
+        The summary as written, with ``case``, ``pictures`` (drawn now), ``warnings`` (the
+        earlier warnings about other things, then one per picture not made) and ``files``
+        (the pictures appended) when the summary lists its files.
 
     Raises:
         UnknownFolder: as :func:`identify`.
     """
     folder = Path(folder)
-    case, summ = identify(folder, case)
+    if summary is not None:
+        if case not in CASES:
+            raise UnknownFolder(f"case {case!r} has no pictures (known cases: {', '.join(sorted(CASES))})")
+        summ = {**summary, "case": case}
+        write_json(folder / "summary.json", summ)
+    else:
+        case, summ = identify(folder, case)
     spec = CASES[case]
     drawn, warnings = [], []
     if draw:
@@ -145,11 +154,11 @@ def plot_folder(folder: Path, case: str | None = None, *, draw: bool = True) -> 
         drawn += done
         warnings += failed
     names = [p for p, _ in spec.plots] + list(spec.renders)
-    added = {"case": case, "pictures": drawn,
-             "warnings": [w for w in summ.get("warnings", []) if not _picture_warning(w, names)] + warnings}
+    summ.update(case=case, pictures=drawn,
+                warnings=[w for w in summ.get("warnings", []) if not _picture_warning(w, names)] + warnings)
     if isinstance(summ.get("files"), list):
-        added["files"] = summ["files"] + [p for p in drawn if p not in summ["files"]]
-    write_json(folder / "summary.json", {**summ, **added})
+        summ["files"] = summ["files"] + [p for p in drawn if p not in summ["files"]]
+    write_json(folder / "summary.json", summ)
     for w in warnings:
         log.warning("warning: %s", w)
-    return added
+    return summ

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import pyplot, save, summary
+from postprocess.figures import load, pyplot, save
 from solver.results import read_csv
 
 COLORS = dict(steady_coiling="#b2182b", translated_coiling="#d6604d", alternating_loops="#1b7837",
@@ -42,20 +42,17 @@ def _color(name: str) -> str:
 
 def plot_orbit(folder: Path) -> Path:
     """Orbit and trace of a ``gm_orbit`` result (the trace, long and thin, spans the width)."""
-    folder = Path(folder)
-    summ = summary(folder)
-    tr = read_csv(folder / "trace.csv")
-    fig = pyplot().figure(figsize=(11, 6.2))
-    gs = fig.add_gridspec(2, 2, height_ratios=[1.5, 1], width_ratios=[1, 1.6])
-    a1, a2 = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, :])
+    folder, summ, tr = load(folder, "trace.csv")
+    fig = pyplot().figure(figsize=(11, 6.4))
+    gs = fig.add_gridspec(2, 2, height_ratios=[1.5, 1], width_ratios=[1.2, 1])
+    a1, a2, a3 = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, :]), fig.add_subplot(gs[0, 1])
     c = _color(summ["pattern"])
     if (folder / "orbit.csv").exists():
         orb = read_csv(folder / "orbit.csv")
         a1.plot(orb["x"], orb["y"], color=c, lw=1.5)
         a1.plot(orb["x"][:1], orb["y"][:1], "ko", ms=3, label="start of the period")
     a1.plot([0], [0], "k+", ms=10, label="nozzle axis")
-    a1.set_aspect("equal")
-    a1.legend(fontsize=7, loc="best")
+    a1.set_aspect("equal", adjustable="datalim")
     a1.set_xlabel("x / R_c")
     a1.set_ylabel("y / R_c")
     a1.set_title("orbit r(s) of the contact point (nozzle frame)", fontsize=10)
@@ -65,18 +62,24 @@ def plot_orbit(folder: Path) -> Path:
     a2.set_ylabel("y / R_c")
     a2.set_title("deposited trace q(s, t) on the belt (belt frame)", fontsize=10)
     T = summ.get("period")
-    per = f", T = {T:.5f} R_c/U_c = {summ['period_over_coil']:.4f} x 2 pi" if T else ""
-    stab = "stable" if summ.get("stable") else "unstable"
-    return save(fig, folder / "orbit.png", f"geometrical model, v = V/U_c = {summ['v']:g}: {summ['pattern']}{per}"
-                f" ({stab})", dpi=110)
+    lines = [f"pattern: {summ['pattern']}", f"v = V/U_c = {summ['v']:g}",
+             "stable" if summ.get("stable") else "unstable"]
+    if T:
+        lines += [f"period T = {T:.6g} R_c/U_c = {summ['period_over_coil']:.5g} x 2 pi",
+                  "Floquet |mu|: " + ", ".join(f"{m:.4g}" for m in summ.get("multipliers_abs", [])),
+                  f"symmetry: {summ.get('symmetry', '')}"]
+    a3.axis("off")
+    a3.text(0.0, 0.95, "\n".join(lines), va="top", fontsize=9, transform=a3.transAxes)
+    h, lab = a1.get_legend_handles_labels()
+    a3.legend(h, lab, loc="lower left", fontsize=8, frameon=False)
+    return save(fig, folder / "orbit.png", "geometrical model: lengths in units of the coil radius R_c, "
+                "arc length s = U_c t", dpi=110)
 
 
 def plot_sweep(folder: Path) -> Path:
     """Pattern against v on increasing and decreasing sweeps (hysteresis)."""
-    folder = Path(folder)
+    folder, _, up, dn = load(folder, "sweep_up.csv", "sweep_down.csv")
     iv = json.loads((folder / "intervals.json").read_text())
-    up = read_csv(folder / "sweep_up.csv")
-    dn = read_csv(folder / "sweep_down.csv")
     plt = pyplot()
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True,
                                  gridspec_kw=dict(height_ratios=[1, 1.8]))
@@ -106,8 +109,7 @@ def plot_sweep(folder: Path) -> Path:
 
 def plot_diagram(folder: Path) -> Path:
     """Bifurcation diagram: amplitude and period of each branch against v."""
-    folder = Path(folder)
-    br = read_csv(folder / "branches.csv")
+    folder, _, br = load(folder, "branches.csv")
     bifs = json.loads((folder / "bifurcations.json").read_text())
     fig, (a1, a2) = pyplot().subplots(2, 1, figsize=(10, 8), sharex=True)
     names = list(dict.fromkeys(br["branch"].tolist()))

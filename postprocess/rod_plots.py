@@ -8,16 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import FREQ, LEN, SPEED, axes_style, pyplot, save, summary, thread_inputs
-from solver.results import read_csv
+from postprocess.figures import FREQ, LEN, SPEED, axes_style, load, pyplot, save, thread_inputs
 
 
 def plot_radius_profile(folder: Path) -> Path:
     """``radius_profile.png`` of ``steady_coiling``: a(z)/a0 against the height (seed Fig. 2 axes)."""
-    folder = Path(folder)
-    summ = summary(folder)
+    folder, summ, prof = load(folder, "profile.csv")
     th = thread_inputs(summ)
-    prof = read_csv(folder / "profile.csv")
     fig, ax = pyplot().subplots(figsize=(4.2, 4.8))
     radius_panel(ax, [(prof["z"], prof["a"], dict(color="k", lw=2, label="steady coiling"))], th["a0"])
     ax.set_title(f"steady coiling H={th['H']:.3g} a0={th['a0']:.3g} U0={th['U0']:.3g}: U_c={summ['U_c']:.4g}",
@@ -27,10 +24,8 @@ def plot_radius_profile(folder: Path) -> Path:
 
 def plot_uc_curve(folder: Path) -> Path:
     """``uc_curve.png``: U_c(H) with the free-fall speed, Omega_c(H) and R_c(H); folds marked."""
-    folder = Path(folder)
-    summ = summary(folder)
+    folder, summ, data = load(folder, "uc_curve.csv")
     th = thread_inputs(summ)
-    data = read_csv(folder / "uc_curve.csv")
     plt = pyplot()
     fig, axs = plt.subplots(1, 3, figsize=(12, 3.8))
     H = data["H"]

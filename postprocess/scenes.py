@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import LEN, SPEED, summary, thread_inputs
+from postprocess.figures import LEN, SPEED, load, thread_inputs
 from solver.results import read_csv
 
 
@@ -56,9 +56,10 @@ class Scene:
     view: str = "oblique"
 
 
-def _profile(folder: Path, name: str = "profile.csv"):
-    prof = read_csv(Path(folder) / name)
-    return prof, np.column_stack([prof["x"], prof["y"], prof["z"]])
+def _thread(folder: Path, name: str = "profile.csv"):
+    """The summary, the thread's inputs, the profile table and its centreline points."""
+    _, summ, prof = load(folder, name)
+    return summ, thread_inputs(summ), prof, np.column_stack([prof["x"], prof["y"], prof["z"]])
 
 
 def lowest_part(points: np.ndarray, z_top: float) -> slice:
@@ -69,9 +70,7 @@ def lowest_part(points: np.ndarray, z_top: float) -> slice:
 
 def steady_coiling(folder: Path) -> dict[str, Scene]:
     """``thread.png`` and ``coil.png`` of a steady-coiling folder."""
-    summ = summary(folder)
-    th = thread_inputs(summ)
-    prof, pts = _profile(folder)
+    summ, th, prof, pts = _thread(folder)
     R = float(np.hypot(pts[-1, 0], pts[-1, 1]))
     t = np.linspace(0.0, 2 * np.pi, 121)
     circle = np.column_stack([R * np.cos(t), R * np.sin(t), np.zeros_like(t)])
@@ -89,9 +88,7 @@ def steady_coiling(folder: Path) -> dict[str, Scene]:
 
 def dragged_thread(folder: Path) -> dict[str, Scene]:
     """``thread.png`` of a dragged-thread folder."""
-    summ = summary(folder)
-    th = thread_inputs(summ)
-    prof, pts = _profile(folder)
+    summ, th, prof, pts = _thread(folder)
     reach = max(np.ptp(pts[:, 0]), np.ptp(pts[:, 2]))
     laid = np.array([pts[-1], pts[-1] + [0.35 * reach, 0.0, 0.0]])
     return {"thread.png": Scene(
@@ -103,9 +100,7 @@ def dragged_thread(folder: Path) -> dict[str, Scene]:
 
 def belt(folder: Path) -> dict[str, Scene]:
     """``snapshot.png`` of a time-dependent belt folder: the thread now and the trace laid so far."""
-    summ = summary(folder)
-    th = thread_inputs(summ)
-    prof, pts = _profile(folder, "snapshot.csv")
+    summ, th, prof, pts = _thread(folder, "snapshot.csv")
     tr = read_csv(Path(folder) / "trace.csv")
     laid = np.column_stack([tr["x"], tr["y"], np.zeros_like(tr["x"])])
     a_laid = float(np.mean(tr["a"])) if "a" in tr else float(prof["a"][-1])

@@ -53,9 +53,10 @@ def heel_window(prof: dict) -> tuple[float, float, float, float]:
     lo, hi = float(np.min(x[sel])), float(np.max(x[sel]))
     width = max(hi - lo, 1e-9)
     top = float(np.max(z[sel]))
-    lo, hi = lo - 0.1 * width, hi + 0.25 * width
     stretch = 1.0 if top >= 0.2 * width else round_125(0.5 * width / max(top, 1e-12 * width), up=False)
-    return lo, hi, 1.1 * top, stretch
+    # at true scale the thread is drawn with its radius: keep all of it in the frame
+    pad = float(np.max(prof["a"][sel])) if stretch == 1 and "a" in prof else 0.0
+    return lo - 0.1 * width - pad, hi + 0.25 * width, 1.1 * top + pad, stretch
 
 
 def _outline(ax, x, z, a) -> None:

@@ -88,10 +88,9 @@ def plot_sweep(folder: Path) -> Path:
             dv = 0.0025
             a1.barh(row, hi - lo + 2 * dv, left=lo - dv, color=_color(pat), edgecolor="none", height=0.6)
         a1.text(1.005, row, arrow, va="center", fontsize=9)
-    handles = {}
-    for d in (up, dn):
-        for p in set(d["pattern"].tolist() if d["pattern"].dtype == object else []):
-            handles[p] = plt.Rectangle((0, 0), 1, 1, color=_color(p))
+    # the patterns in the order an increasing sweep meets them
+    met = dict.fromkeys(p for d in (up, dn) if d["pattern"].dtype == object for p in d["pattern"].tolist())
+    handles = {p: plt.Rectangle((0, 0), 1, 1, color=_color(p)) for p in met}
     a1.set_yticks([0, 1])
     a1.set_yticklabels(["up", "down"])
     a1.set_ylim(-0.6, 1.6)

@@ -20,6 +20,7 @@ thinner than a few pixels the tube is thickened by a round factor, and the pictu
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import re
 import shlex
@@ -40,6 +41,7 @@ NOISE = (re.compile(r"bad X server connection"),)
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 _VTK_LOG = re.compile(r"^\S+ \S+ \(\s*[\d.]+s\) \[[^\]]*\]\s*\S+\s+(?:WARN|ERR|INFO)\|\s*")
 _ROOT = Path(__file__).resolve().parents[1]
+log = logging.getLogger(__name__)
 
 
 def exaggeration(scene, visible: float = 0.004) -> float:
@@ -106,11 +108,11 @@ def render_scene(scene, path: Path, window=None) -> Path:
     pl.add_mesh(plate, color="wheat", opacity=0.7)
     c = np.asarray(scene.colour, float)
     # a colour that spans decades (the speed on a fast belt) is shown on a log scale
-    log = bool(np.min(c) > 0 and np.max(c) > 30 * np.min(c))
-    bar = dict(title=scene.colour_title + ("\n(log scale)" if log else ""), vertical=True, position_x=0.87,
+    log_c = bool(np.min(c) > 0 and np.max(c) > 30 * np.min(c))
+    bar = dict(title=scene.colour_title + ("\n(log scale)" if log_c else ""), vertical=True, position_x=0.87,
                position_y=0.3, height=0.45, width=0.045, title_font_size=14, label_font_size=13, fmt="%.3g",
                color="black")
-    pl.add_mesh(tube, scalars=scene.colour_title, cmap="viridis", smooth_shading=True, log_scale=log,
+    pl.add_mesh(tube, scalars=scene.colour_title, cmap="viridis", smooth_shading=True, log_scale=log_c,
                 scalar_bar_args=bar)
     if scene.laid is not None:
         laid = _polyline(scene.laid).tube(radius=k * scene.laid_radius, n_sides=16)
@@ -202,6 +204,8 @@ def render_in_child(folder: Path, case: str, pictures: list[str], timeout: float
         cp = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env,
                             stdin=subprocess.DEVNULL, check=False)
         out, reason = cp.stdout, (None if cp.returncode == 0 else _reason(cp.returncode, cp.stderr))
+        if cp.returncode == 0 and cp.stderr.strip():
+            log.debug("render child's stderr: %s", _ANSI.sub("", cp.stderr).strip())
     except subprocess.TimeoutExpired as e:
         out = e.stdout.decode(errors="replace") if isinstance(e.stdout, bytes) else (e.stdout or "")
         reason = f"the renderer took more than {timeout:g} s and was stopped"

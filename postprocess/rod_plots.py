@@ -17,8 +17,8 @@ def plot_radius_profile(folder: Path) -> Path:
     th = thread_inputs(summ)
     fig, ax = pyplot().subplots(figsize=(4.2, 4.8))
     radius_panel(ax, [(prof["z"], prof["a"], dict(color="k", lw=2, label="steady coiling"))], th["a0"])
-    ax.set_title(f"steady coiling H={th['H']:.3g} a0={th['a0']:.3g} U0={th['U0']:.3g}: U_c={summ['U_c']:.4g}",
-                 fontsize=9)
+    ax.set_title(f"steady coiling H={th['H']:.3g} a0={th['a0']:.3g} U0={th['U0']:.3g}\n"
+                 f"U_c={summ['U_c']:.4g} [{SPEED}]", fontsize=9)
     return save(fig, folder / "radius_profile.png")
 
 

@@ -22,7 +22,7 @@ class _Parser(argparse.ArgumentParser):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
-    ap = _Parser(prog="python -m postprocess", description=__doc__.splitlines()[0])
+    ap = _Parser(prog="python -m postprocess", description="(Re)draw the pictures of results folders from their files.")
     ap.add_argument("folders", nargs="*", type=Path, help="results folders")
     ap.add_argument("--case", choices=sorted(CASES), help="the case that wrote the folders (default: from the folder)")
     ap.add_argument("--list", action="store_true", help="list the known cases and their pictures")

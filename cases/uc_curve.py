@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from postprocess import plot_folder
 from solver import registry
 from solver.errors import SolveError
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
@@ -174,11 +175,7 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
                                       "max": float(np.max(data["U_c"] / data["free_fall_speed"]))},
                "params": {**as_dict(p), **record}}
     write_json(out / "params.json", {**as_dict(p), **record})
-    write_json(out / "summary.json", summary)
-    if p.plots:
-        from postprocess.rod_plots import plot_uc_curve
-        plot_uc_curve(data, out / "uc_curve.png",
-                      f"a0={th.a0:.3g}, U0={th.U0:.3g}, terms: {', '.join(th.terms)}")
+    summary = plot_folder(out, "uc_curve", summary, draw=p.plots)
     print(f"uc_curve: {len(rows)} points, H in [{H.min():.4g}, {H.max():.4g}], {summary['method']},"
           f" {t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
           f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}"

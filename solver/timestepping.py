@@ -20,10 +20,18 @@ first call, after a restart or a rejected step, when the shift has changed by mo
 ``shift_tol`` relative to the one the matrix was assembled with, or when the current Newton
 solve has already taken ``refresh_after`` iterations (the stale matrix is not good enough
 any more). Otherwise it leaves the matrix untouched, and PETSc keeps its factorisation (the
-operator's state is unchanged). Newton on a stale Jacobian converges linearly; its
-convergence test is absolute on the residual (``newton_atol`` times the square root of the
-number of unknowns), never on the size of the step, so a stalled iteration cannot pass for
-a converged one.
+operator's state is unchanged).
+
+**Newton's convergence test** is the one of the BDF codes (Hairer & Wanner, *Solving ODEs
+II*, IV.8; CVODE): Newton on a stale Jacobian converges linearly at a rate :math:`\rho`,
+estimated from successive updates, and the error left after update :math:`\delta_k` is
+about :math:`\rho/(1-\rho)\,\|\delta_k\|`, measured in the error-control norm
+:math:`\|\cdot\|_w` (RMS of :math:`\delta_i/(a_i + r|y_i|)`). The iterate is accepted when
+that estimate is below ``newton_kappa`` (a fraction of the local error allowed) **and** the
+residual has fallen since the predictor, so a stalled iteration (rate near 1, or a residual
+that does not decrease) is never accepted: it is a failure, and TS retries with a smaller
+step after the Jacobian is refreshed. A residual below ``newton_atol`` (times the square
+root of the number of unknowns) is accepted as such.
 
 Error control weighs each unknown with ``atol + rtol |y|``; the algebraic unknowns of a DAE
 (forces, moments, rates) can be left out of it by a huge ``atol`` (see ``atol`` below), as
@@ -79,15 +87,19 @@ class TSIntegrator:
         dt_min, dt_max: step limits.
         newton_atol: absolute residual tolerance of Newton per square root of the number of
             unknowns.
+        newton_kappa: Newton's error estimate (in the error-control norm, where the local
+            error allowed is 1) accepted.
         max_newton: Newton iterations per step before the attempt is rejected.
         refresh_after: refresh the Jacobian once Newton has taken this many iterations.
         shift_tol: refresh when the shift changed by more than this fraction.
         petsc_options: extra options (e.g. ``{"ts_bdf_order": 3}``), applied last.
+        at_time: called with t before every assembly (time-dependent data: set Constants).
     """
 
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
                  dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
-                 refresh_after: int = 2, shift_tol: float = 0.3, petsc_options=None):
+                 refresh_after: int = 3, shift_tol: float = 0.2, petsc_options=None, at_time=None,
+                 newton_kappa: float = 0.1):
         import ufl
         from dolfinx import fem
         from dolfinx.fem import petsc as fpetsc
@@ -107,6 +119,7 @@ class TSIntegrator:
         self._J_shift = None
         self._force_refresh = True
         self.max_newton, self.refresh_after, self.shift_tol = max_newton, refresh_after, shift_tol
+        self.at_time = at_time
 
         comm = V.mesh.comm
         ts = self.ts = PETSc.TS().create(comm)
@@ -138,8 +151,8 @@ class TSIntegrator:
                   "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
                   "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton,
                   "snes_atol": newton_atol * n**0.5, "snes_rtol": 1e-300, "snes_stol": 1e-300,
-                  "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
-                  "mat_mumps_icntl_14": 200}
+                  "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
+                  "pc_factor_mat_ordering_type": "nd"}
         merged.update(petsc_options or {})
         for k, v in merged.items():
             opts[prefix + k] = v
@@ -153,6 +166,11 @@ class TSIntegrator:
             for k in merged:
                 opts.delValue(prefix + k)
         self.newton_atol = newton_atol * n**0.5
+        self.newton_kappa = newton_kappa
+        self.rtol = rtol
+        self._atol_arr = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
+        self._newton = {"dn": None, "f0": None, "rate": 0.5}
+        self.ts.getSNES().setConvergenceTest(self._converged)
         # TS owns its solution vector; the Function is loaded from it for each assembly and
         # after each step (the callbacks overwrite the Function with stage values)
         self.y = self.u.vector.copy()
@@ -163,6 +181,8 @@ class TSIntegrator:
     def _ifunction(self, ts, t, x, xdot, F):
         t0 = time.perf_counter()
         fp = self._fp
+        if self.at_time is not None:
+            self.at_time(t)
         x.copy(self.u.vector)
         xdot.copy(self.ut.vector)
         self._last = (x, xdot)
@@ -178,20 +198,51 @@ class TSIntegrator:
     def _ijacobian(self, ts, t, x, xdot, a, A, P):
         it = ts.getSNES().getIterationNumber()
         stale = (self._J_shift is None or self._force_refresh or it >= self.refresh_after
-                 or abs(a / self._J_shift - 1.0) > self.shift_tol)
+                 or abs(a / self._J_shift - 1.0) > self.shift_tol
+                 or (it >= 1 and self._newton["rate"] > 0.3))
         if not stale:
             return          # the matrix, and so PETSc's factorisation of it, is kept
         t0 = time.perf_counter()
+        if self.at_time is not None:
+            self.at_time(t)
         x.copy(self.u.vector)
         xdot.copy(self.ut.vector)
         self.shift.value = a
         A.zeroEntries()
         self._fp.assemble_matrix(A, self.J_form, bcs=self.bcs)
         A.assemble()
+        self._newton["rate"] = 0.05          # a fresh Jacobian: expect fast convergence
         self._J_shift = a
         self._force_refresh = False
         self.stats.jacobians += 1
         self.stats.t_jacobian += time.perf_counter() - t0
+
+    def _converged(self, snes, it, norms):
+        """Newton's convergence test (see the module docstring)."""
+        R = PETSc.SNES.ConvergedReason
+        xnorm, ynorm, fnorm = norms
+        st = self._newton
+        if not np.isfinite(fnorm):
+            return R.DIVERGED_FNORM_NAN
+        if it == 0:
+            st["f0"], st["dn"] = fnorm, None
+            return R.CONVERGED_FNORM_ABS if fnorm <= self.newton_atol else R.ITERATING
+        if fnorm <= self.newton_atol:
+            return R.CONVERGED_FNORM_ABS
+        x = snes.getSolution().getArray()
+        d = snes.getSolutionUpdate().getArray()
+        dn = float(np.sqrt(np.mean((d / (self._atol_arr + self.rtol * np.abs(x))) ** 2)))
+        if st["dn"] is not None and st["dn"] > 0:
+            st["rate"] = max(0.2 * st["rate"], dn / st["dn"])
+        st["dn"] = dn
+        rate = st["rate"]
+        if it >= 2 and rate >= 0.9:
+            return R.DIVERGED_DTOL
+        if rate < 1.0 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= self.newton_kappa:
+            return R.CONVERGED_SNORM_RELATIVE
+        if it >= self.max_newton:
+            return R.DIVERGED_MAX_IT
+        return R.ITERATING
 
     # -- stepping ----------------------------------------------------------------------------
     @property

@@ -200,3 +200,669 @@ def simulate(stab: MeanderStability, V: float, t_end: float, dt: float, amplitud
     return MeanderRun(V, T, np.array(X), Y, np.array(UL), zg, acc / max(wsum, 1e-300), usum / max(wsum, 1e-300),
                       float(0.5 * np.ptp(Y[late])), freq, len(T) - 1, rejected, time.perf_counter() - t_start,
                       zlow[0])
+
+
+# =====================================================================================================
+# The thread laid on a moving belt, followed in time with PETSc TS: events, trace, pattern
+# =====================================================================================================
+
+#: Pattern names shared with the geometrical model (its classifier is reused on the trace).
+BELT_PATTERNS = ("translated_coiling", "alternating_loops", "W_pattern", "meanders", "straight")
+
+
+@dataclass
+class BeltOptions:
+    """Numerical settings of a belt run.
+
+    Attributes:
+        tol: relative local-error tolerance of the BDF steps; the absolute one is ``tol``
+            times each unknown's scale (R_c for lengths, 1 for the tangent, U_c for speeds).
+        order: BDF order.
+        return_tol: Poincare return distance that counts as periodic (x in R_c, theta in rad).
+        measure_periods: periods recorded once the orbit is periodic (the pattern is measured
+            on them; at least 3 for its signature).
+        max_crossings: the longest period looked for, in section crossings.
+        straight_tol: lateral range of the contact over a coiling period (in R_c) below which
+            the thread has settled onto the straight pattern.
+        roll_window: length (in R_c) at the contact left out of the touchdown indicator: a
+            heel rolling onto the belt is laid by pieces of this length.
+        event_tol: relative time tolerance of event location (of the step).
+        snapshots_per_period: hanging-thread snapshots per coiling period (thread.xdmf).
+        max_steps: cap on the number of steps.
+    """
+
+    tol: float = 1e-5
+    order: int = 2
+    return_tol: float = 1e-3
+    measure_periods: int = 3
+    max_crossings: int = 12
+    straight_tol: float = 1e-4
+    roll_window: float = 0.05
+    event_tol: float = 1e-10
+    snapshots_per_period: int = 20
+    max_steps: int = 10**7
+
+
+@dataclass
+class BeltEvent:
+    """A touchdown (an interior point reached the belt) or a heel roll (the window edge did)."""
+
+    kind: str
+    t: float
+    s: float
+    L_before: float
+    laid_length: float
+    laid_volume: float
+    hanging_volume_change: float
+
+
+@dataclass
+class BeltRun:
+    """The outcome of a belt run (see :meth:`BeltSimulation.run`)."""
+
+    pattern: str
+    periodic: bool
+    reason: str
+    period: float
+    return_distance: float
+    signature: dict
+    t: float
+    steps: int
+    rejected_steps: int
+    touchdowns: int
+    rolls: int
+    mass_balance: float
+    power_balance: float
+    max_penetration: float
+    wall_time_s: float
+    stats: dict
+    measure_from: float
+
+
+class BeltSimulation:
+    r"""The quasi-static thread fed at the nozzle and laid on a belt moving at ``V e_x``.
+
+    **Model.** The residual of :mod:`solver.rod.quasistatic` (lab frame, inertia off, the
+    glued belt contact :math:`z = 0`, :math:`u = Ve_x`, :math:`\omega = 0` at :math:`s = L(t)`,
+    the contact position free), with the laid volume and length integrated alongside
+    (:data:`~solver.rod.quasistatic.LAID`). Time integration: PETSc TS BDF with local error
+    control (:class:`solver.timestepping.TSIntegrator`); the forces, moments and rates are
+    algebraic unknowns and are left out of the error norm.
+
+    **Contact complementarity.** The thread must stay above the belt, :math:`z(s) \ge 0`. The
+    indicator :math:`g(t) = \min z(s)` over :math:`0 \le s \le L - \ell_w` (the hanging
+    thread without the last :math:`\ell_w`, ``roll_window`` :math:`R_c`, at the contact, where
+    :math:`z` vanishes quadratically) is watched after every step; a sign change is an event,
+    located by the secant (Illinois) method on TS's dense output to ``event_tol``:
+
+    * **touchdown**: the minimum is an interior local minimum of :math:`z` (the first touch
+      of a smooth thread is tangential): that point :math:`s^*` becomes the contact, the
+      thread below it is laid at once (its horizontal projection, glued, advected with the
+      belt) and the simulation continues on :math:`[0, s^*]`;
+    * **roll**: the minimum sits at the window's edge (the heel is flattening onto the
+      belt, its vertical curvature at the contact going through zero): the piece of length
+      :math:`\ell_w` is laid likewise. A heel rolling onto the belt is thus laid piece by
+      piece (as a discrete rod lays node by node).
+
+    After an event the state is remapped onto :math:`\sigma = s/s^*` (the same mesh) and TS
+    restarts from it at order 1 (the algebraic unknowns are made consistent by the first
+    step). The laid volume and length jump by what was laid, so the totals stay conserved.
+
+    **Checks at every step.** Volume: :math:`Qt = \Delta V_{hanging} + V_{laid}`; the power
+    identity of physics notes section 2 with the instantaneous rates; the lowest point of
+    the thread (the penetration).
+
+    **Pattern.** The contact orbit in the nozzle frame is watched on the Poincare section
+    "y through its running mean, upward" (crossings located on the dense output); the orbit
+    is periodic when the state (x, theta) at the section returns within ``return_tol`` after
+    k crossings, twice in a row, for the smallest such k; then ``measure_periods`` more
+    periods are recorded and named with the geometrical model's classifier
+    (:func:`solver.gm.patterns.classify`) on the trace, lengths in :math:`R_c` and arc length
+    :math:`U_c t`. With no section crossings and a contact that stops moving, the pattern is
+    straight.
+
+    Args:
+        thread: the thread (gravity, stretching, bending, twist; surface tension allowed).
+        disc: mesh and element.
+        V: belt speed.
+        coil: steady coiling of the same thread (a :class:`~solver.rod.steady.SteadyResult`):
+            its Omega_c, R_c, U_c set the scales and the pattern names.
+        options: numerical settings.
+        petsc_options: PETSc options for TS/SNES (e.g. ``{"ts_bdf_order": 3}``).
+    """
+
+    def __init__(self, thread, disc, V: float, coil, options: BeltOptions | None = None, petsc_options=None):
+        from solver.rod.fem import NodalInterpolant
+        from solver.rod.quasistatic import QuasiStaticRod
+        from solver.timestepping import TSIntegrator
+
+        self.opt = options or BeltOptions()
+        self.V = float(V)
+        self.coil = coil
+        self.Om, self.Rc, self.Uc = float(coil.Omega_c), float(coil.R_c), float(coil.U_c)
+        self.Tc = 2 * np.pi / self.Om
+        self.thread = thread
+        self.qs = QuasiStaticRod(thread, disc, V, laid=True, mass="area")
+        b = self.bvp = self.qs.bvp
+        self.rod = self.qs.rod
+        self.i = b.index
+        self.P = NodalInterpolant(b.sigma, disc.degree)
+        # fixed sample points (8 per cell) for the lowest point, and d'(1) for the curvature
+        self._zs = self.P.sampler(np.unique(np.concatenate([np.linspace(0.0, 1.0, 8 * self.P.n_cells + 1),
+                                                            self.P.sigma])))
+        self._end_slope = self.P.sampler([1.0], derivative=True)
+        self._integrate = self.P.quadrature()
+        self.Q = thread.Q
+        scales = {nm: 1e10 for nm in b.names}        # algebraic unknowns: out of the error norm
+        for k in range(3):
+            scales[f"x{k}"] = self.Rc
+            scales[f"d{k}"] = 1.0
+        scales.update(A=thread.U0 / self.Uc, L=self.Rc, Vl=self.Tc, Ll=self.Rc)
+        atol = np.tile([self.opt.tol * scales[nm] if scales[nm] < 1e9 else 1e10 for nm in b.names], b.ndofs // b.n)
+        self.ramp = (0.0, 0.0)          # (start, duration) of the belt's start-up
+        self.integ = TSIntegrator(self.qs.F, b.u, self.rod.ut, b.bcs, rtol=self.opt.tol, atol=atol,
+                                  order=self.opt.order, dt0=1e-3 * self.Tc, newton_atol=1e-3 * self.opt.tol,
+                                  petsc_options=petsc_options, at_time=self._at_time)
+        # the dofs of the contact node (sigma = 1), for cheap access to the dense output
+        order = np.argsort(b.V.tabulate_dof_coordinates()[:, 0], kind="stable")
+        last = int(order[-1])
+        self._contact_dof = {nm: last * b.n + j for nm, j in b.index.items()}
+        self.t = 0.0
+        self._reset_records()
+
+    def _at_time(self, t: float) -> None:
+        """The belt speed at time t: V, after a smooth start-up ramp (C2 smoothstep)."""
+        t0, tau = self.ramp
+        if tau <= 0.0 or t >= t0 + tau:
+            f = 1.0
+        else:
+            x = max(0.0, (t - t0) / tau)
+            f = x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
+        self.qs.set_V(f * self.V)
+
+    # -- records -----------------------------------------------------------------------------------
+    def _reset_records(self):
+        self.contact: dict[str, list] = {k: [] for k in ("t", "x", "y", "r", "psi", "theta", "phi", "kappa",
+                                                          "kappa_z", "U_contact", "L")}
+        self.trace: dict[str, list] = {k: [] for k in ("t_laid", "x", "y", "a")}
+        self.events: list[BeltEvent] = []
+        self.snapshots: list = []
+        self.crossings: list = []
+        self.section = None
+        self.max_mass_error = 0.0
+        self.max_power_error = 0.0
+        self.max_penetration = 0.0
+        self.best_return = np.inf
+        self.periodic_at = None
+        self.period = np.nan
+        self.k_period = 0
+        self._acc = {"z": None}
+        self.hanging0 = None
+        self.t0 = 0.0
+        self._next_snapshot = 0.0
+        self._ycum = [0.0]
+        self._next_section_check = 0.0
+        self._next_straight_check = 0.0
+
+    # -- starts ------------------------------------------------------------------------------------------
+    def _load(self, table16L: np.ndarray, sigma: np.ndarray, perturbation: float) -> None:
+        """Load (x, d, U, N, M, w, L) nodal columns; perturb; restart TS.
+
+        The section is that of the flux Q (A = Q/U), nothing is laid yet.
+        """
+        b = self.bvp
+        m = len(sigma)
+        tab = np.column_stack([table16L, 1.0 / table16L[:, self.i["U"]], np.zeros((m, 2))])   # A_hat, Vl, Ll
+        b.set_values(sigma, tab)
+        if perturbation:
+            self._perturb(perturbation)
+        self.t = self.t0 = 0.0
+        self._reset_records()
+        self.hanging0 = self.hanging_volume()
+        self.integ.restart(0.0, b.u.x.array.copy(), 1e-3 * self.Tc)
+
+    def start_coiling(self, coil_problem, perturbation: float = 1e-3, ramp: float = 1.0) -> None:
+        """Start from the steady coil (its lab-frame shape and rates at t = 0), perturbed.
+
+        The belt is started from rest over ``ramp`` coiling periods (a smooth C2 ramp): the
+        glued contact forbids a jump of the belt speed (the rates at the contact would be
+        inconsistent with the coil's).
+        """
+        self.ramp = (0.0, ramp * self.Tc)
+        vals = coil_problem.bvp.values()
+        names = coil_problem.bvp.names
+        cols = [vals[:, names.index(nm)] for nm in self.bvp.names[:16]] + [vals[:, names.index("L")]]
+        self._load(np.column_stack(cols), coil_problem.bvp.sigma, perturbation)
+
+    def start_dragged(self, dragged, perturbation: float = 1e-3) -> None:
+        """Start from the steady dragged thread at this belt speed, perturbed out of plane."""
+        self._load(dragged.bvp.values(), dragged.bvp.sigma, perturbation)
+
+    def _perturb(self, amplitude: float) -> None:
+        r"""A smooth generic perturbation of the shape that keeps the contact consistent.
+
+        The tangent is turned about the vertical by the angle :math:`\epsilon\sigma^2`,
+        :math:`\delta d = \epsilon\sigma^2\, e_z\times d` (unit to first order), and the
+        centreline is integrated from it, so that :math:`x' = Ld` still holds. Heights and
+        vertical slopes do not change: the contact stays on the belt, tangent to it, with
+        the vertical curvature the glued contact requires (zero); only the contact's
+        horizontal position moves, by about ``amplitude`` :math:`R_c`. (A perturbation that
+        moves the contact off the belt is inconsistent with the contact conditions of this
+        higher-index DAE, and the first step fails.)
+        """
+        b = self.bvp
+        vals = b.values()
+        i = self.i
+        L = vals[0, i["L"]]
+        d = vals[:, [i["d0"], i["d1"], i["d2"]]]
+        turn = np.cross(np.array([0.0, 0.0, 1.0])[None, :], d)
+        eps = 3.0 * amplitude * self.Rc / L
+        dd = eps * (b.sigma**2)[:, None] * turn
+        vals[:, [i["d0"], i["d1"], i["d2"]]] += dd
+        vals[:, [i["x0"], i["x1"], i["x2"]]] += L * self.P.integrate_to_nodes(dd)
+        b.set_nodal(vals)
+
+    # -- geometry of the current state ------------------------------------------------------------------
+    def _nodal(self, y=None) -> np.ndarray:
+        return self.bvp.values() if y is None else self.bvp.to_nodal(y)
+
+    def area(self, vals) -> np.ndarray:
+        """The section A at the nodes (or at the points of an interpolated table)."""
+        return self.Q / self.thread.U0 * vals[:, self.i["A"]]
+
+    def hanging_volume(self, vals=None) -> float:
+        """Volume of the hanging thread, the integral of A ds."""
+        vals = self._nodal() if vals is None else vals
+        return float(vals[0, self.i["L"]] * self._integrate(self.area(vals)))
+
+    def lowest(self, vals, window: bool = True) -> tuple[float, float, bool]:
+        """(min z, its sigma, interior) over the thread, without the contact window if asked.
+
+        ``interior`` is False when the minimum lies at the window's edge. The minimum over
+        fixed samples (8 per cell) is refined by Newton on z' = 0 within its cell when it is
+        an interior one.
+        """
+        i = self.i
+        L = vals[0, i["L"]]
+        s_w = max(1.0 - self.opt.roll_window * self.Rc / L, 0.5) if window else 1.0
+        z = vals[:, [i["x2"]]]
+        pts = self._zs.points
+        zs = self._zs(z)[:, 0]
+        zs = np.where(pts <= s_w, zs, np.inf)
+        j = int(np.argmin(zs))
+        n_in = int(np.searchsorted(pts, s_w, side="right"))
+        if window and s_w < 1.0:
+            z_edge = float(self.P(z, [s_w])[0, 0])
+            if z_edge <= zs[j]:
+                return z_edge, s_w, False
+        if 0 < j < n_in - 1:
+            sm = pts[j]
+            lo, hi = pts[j - 1], pts[j + 1]
+            for _ in range(20):
+                d1 = float(self.P(z, [sm], derivative=True)[0, 0])
+                h = 1e-6 * (hi - lo)
+                d2 = (float(self.P(z, [sm + h], derivative=True)[0, 0]) - d1) / h
+                if d2 <= 0:
+                    break
+                step = d1 / d2
+                sm = min(max(sm - step, lo), hi)
+                if abs(step) < 1e-14:
+                    break
+            zm = float(self.P(z, [sm])[0, 0])
+            if zm <= zs[j]:
+                return zm, float(sm), True
+            return float(zs[j]), float(pts[j]), True
+        return float(zs[j]), float(pts[j]), j < n_in - 1 or not window
+
+    def contact_state(self, vals=None, rates=None) -> dict:
+        """The seed's contact variables (physics notes section 6) of a state.
+
+        theta is the angle of t = -d(L) from e_x, phi = theta - psi, kappa the signed
+        curvature of the deposited trace at the contact (with the glued contact, the
+        thread's in-plane curvature there: kappa = -e_z . (d x d')).
+        """
+        vals = self._nodal() if vals is None else vals
+        i = self.i
+        last = vals[-1]
+        x, y = last[i["x0"]], last[i["x1"]]
+        L = last[i["L"]]
+        d = last[[i["d0"], i["d1"], i["d2"]]]
+        dd = self._end_slope(vals[:, [i["d0"], i["d1"], i["d2"]]])[0] / L
+        theta = float(np.arctan2(-d[1], -d[0]))
+        psi = float(np.arctan2(y, x))
+        phi = float((theta - psi + np.pi) % (2 * np.pi) - np.pi)
+        kappa = float(-(d[0] * dd[1] - d[1] * dd[0]))
+        W = last[i["U"]] * self.thread.U0
+        Lt = float(rates[i["L"]]) if rates is not None else 0.0
+        return {"x": float(x), "y": float(y), "r": float(np.hypot(x, y)), "psi": psi, "theta": theta, "phi": phi,
+                "kappa": kappa, "kappa_z": float(dd[2]), "U_contact": float(W - Lt), "L": float(L)}
+
+    # -- the time loop ----------------------------------------------------------------------------------
+    def run(self, t_max: float, progress=None, checkpoint=None, checkpoint_every: float | None = None) -> BeltRun:
+        """Integrate until the pattern is measured, or to ``t_max``.
+
+        Args:
+            t_max: the longest simulated time.
+            progress: called with the simulated time after each step.
+            checkpoint: called with :meth:`checkpoint` every ``checkpoint_every`` time units.
+
+        Raises:
+            SolveError: a step could not be taken (Newton failing after TS cut the step to
+                its minimum); the records up to the last accepted step are kept.
+        """
+        wall0 = time.perf_counter()
+        opt = self.opt
+        integ = self.integ
+        next_ck = self.t + (checkpoint_every or np.inf)
+        vals = self._nodal()
+        self._record_step(vals, first=True)
+        reason = ""
+        pattern = "not_periodic"
+        while True:
+            if self.t >= t_max - 1e-12 * self.Tc:
+                reason = f"no periodic orbit within t = {t_max:.4g} (best return distance {self.best_return:.2e})"
+                break
+            if integ.stats.steps >= opt.max_steps:
+                reason = f"stopped after {opt.max_steps} steps"
+                break
+            t_prev = self.t
+            y_prev = integ.y.getArray().copy()
+            g_prev = self.lowest(self._nodal(y_prev))[0]
+            integ.ts.setMaxTime(t_max)
+            integ.step()
+            self.t = integ.time
+            vals = self._nodal()
+            g_new, s_new, interior = self.lowest(vals)
+            if g_new < 0.0 <= g_prev:
+                self._event(t_prev, self.t, g_prev, g_new)
+                vals = self._nodal()
+            self._record_step(vals)
+            if progress is not None:
+                progress(self.t)
+            if checkpoint is not None and self.t >= next_ck:
+                checkpoint(self.checkpoint())
+                next_ck = self.t + checkpoint_every
+            done = self._pattern_done()
+            if done:
+                pattern, reason = done
+                break
+        run = self._finish(pattern, reason, time.perf_counter() - wall0)
+        return run
+
+    def _event(self, t0: float, t1: float, g0: float, g1: float) -> None:
+        """Locate the first zero of the indicator in (t0, t1] on the dense output and cut there."""
+        integ = self.integ
+        a, fa, b, fb = t0, g0, t1, g1
+        side = 0
+        tol = self.opt.event_tol * max(t1 - t0, 1e-300)
+        for _ in range(100):
+            c = b - fb * (b - a) / (fb - fa)
+            fc = self.lowest(self._nodal(integ.interpolate(c)))[0]
+            if fc >= 0.0:
+                a, fa = c, fc
+                if side == -1:
+                    fb *= 0.5
+                side = -1
+            else:
+                b, fb = c, fc
+                if side == 1:
+                    fa *= 0.5
+                side = 1
+            if b - a < tol or abs(fc) < 1e-14 * self.Rc:
+                break
+        t_star = b if fb <= 0 else a
+        y = integ.interpolate(t_star)
+        vals = self._nodal(y)
+        g, s_cut, interior = self.lowest(vals)
+        self._cut(t_star, vals, s_cut, "touchdown" if interior else "roll")
+
+    def _cut(self, t: float, vals: np.ndarray, sigma_cut: float, kind: str) -> None:
+        """Lay the thread below sigma_cut, remap the rest onto the mesh, restart TS at t."""
+        i, P = self.i, self.P
+        L = vals[0, i["L"]]
+        V_before = self.hanging_volume(vals)
+        # the laid piece, from the old contact back up to the new one (laying order)
+        s_piece = np.linspace(1.0, sigma_cut, 41)
+        piece = P(vals, s_piece)
+        A_piece = self.area(piece)
+        for k in range(1, len(s_piece)):
+            self.trace["t_laid"].append(t)
+            self.trace["x"].append(piece[k, i["x0"]] - self.V * t)
+            self.trace["y"].append(piece[k, i["x1"]])
+            self.trace["a"].append(float(np.sqrt(A_piece[k] / np.pi)))
+        vol = float(L * P.integral(self.area(vals)[:, None], sigma_cut, 1.0)[0])
+        new = P(vals, self.bvp.sigma * sigma_cut)
+        new[:, i["L"]] = L * sigma_cut
+        new[:, i["Vl"]] = vals[0, i["Vl"]] + vol / self.Q
+        new[:, i["Ll"]] = vals[0, i["Ll"]] + L * (1.0 - sigma_cut)
+        V_after = self.hanging_volume(new)
+        self.events.append(BeltEvent(kind, t, L * sigma_cut, L, L * (1.0 - sigma_cut), vol, V_before - V_after))
+        self.bvp.set_nodal(new)
+        self.t = t
+        self.integ.restart(t, self.bvp.u.x.array.copy(), max(1e-3 * self.Tc, 0.1 * self.integ.dt))
+
+    def _record_step(self, vals: np.ndarray, first: bool = False) -> None:
+        i = self.i
+        rates = self.bvp.to_nodal(self.rod.ut.x.array)[0] if not first else None
+        cs = self.contact_state(vals, rates)
+        c = self.contact
+        if c["t"]:
+            self._section(c, cs)
+        c["t"].append(self.t)
+        for k, v in cs.items():
+            c[k].append(v)
+        self.trace["t_laid"].append(self.t)
+        self.trace["x"].append(cs["x"] - self.V * self.t)
+        self.trace["y"].append(cs["y"])
+        self.trace["a"].append(float(np.sqrt(self.Q / (np.pi * cs["U_contact"] if cs["U_contact"] > 0 else np.inf))))
+        # checks: volume, power, penetration
+        hang = self.hanging_volume(vals)
+        laid = vals[0, i["Vl"]] * self.Q
+        fed = self.Q * (self.t - self.t0)
+        if fed > 0:
+            self.max_mass_error = max(self.max_mass_error, abs(fed - (hang - self.hanging0) - laid) / fed)
+        if not first:
+            pb = self.rod.power_balance()
+            self.max_power_error = max(self.max_power_error, pb["relative_error"])
+        zmin = self.lowest(vals, window=False)[0]
+        self.max_penetration = max(self.max_penetration, -zmin)
+        # the time average of a(z) over the measured periods
+        if self.periodic_at is not None:
+            self._accumulate(vals)
+        if self.t >= self._next_snapshot - 1e-12:
+            self.snapshots.append((self.t, vals.copy()))
+            self._next_snapshot = self.t + self.Tc / self.opt.snapshots_per_period
+
+    def _accumulate(self, vals):
+        i = self.i
+        z = vals[:, i["x2"]]
+        A = self.area(vals)
+        zg = np.linspace(0.05 * self.thread.H, 0.95 * self.thread.H, 60)
+        o = np.argsort(z)
+        a = np.interp(zg, z[o], np.sqrt(A[o] / np.pi))
+        dt = self.contact["t"][-1] - self.contact["t"][-2] if len(self.contact["t"]) > 1 else 0.0
+        if self._acc["z"] is None:
+            self._acc = {"z": zg, "sum": np.zeros_like(zg), "w": 0.0}
+        self._acc["sum"] += dt * a
+        self._acc["w"] += dt
+
+    # -- the pattern -------------------------------------------------------------------------------------
+    def _section(self, c: dict, cs: dict) -> None:
+        """Poincare crossings (y upward through the section line), located on the dense output.
+
+        The section line y = const is the mean of y over the last ``6 T_c`` (the first time
+        after 3 T_c); it is moved, and the crossings forgotten, only when the orbit drifts
+        off it by more than a tenth of its lateral range (checked once a coiling period).
+        """
+        import bisect
+
+        t_last, y_last = c["t"][-1], c["y"][-1]
+        self._ycum.append(self._ycum[-1] + 0.5 * (y_last + cs["y"]) * (self.t - t_last))
+        if self.t >= self._next_section_check:
+            self._next_section_check = self.t + self.Tc
+            span = min(6 * self.Tc, self.t - self.t0 - self.Tc)
+            if span >= 2 * self.Tc:
+                k = bisect.bisect_left(c["t"], self.t - span)
+                ymean = (self._ycum[-1] - self._ycum[k]) / (self.t - c["t"][k])
+                yr = c["y"][k:]
+                rng = max(yr) - min(yr) if yr else 0.0
+                if self.section is None or abs(ymean - self.section) > 0.1 * max(rng, 1e-12):
+                    self.section = ymean
+                    self.crossings = []
+        if self.section is None:
+            return
+        y0, y1 = y_last - self.section, cs["y"] - self.section
+        if not (y0 < 0.0 <= y1):
+            return
+        integ, dof = self.integ, self._contact_dof
+        a, b = t_last, self.t
+        fa, fb = y0, y1
+        m, ym = b, None
+        for _ in range(60):
+            m = b - fb * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
+            ym = integ.interpolate(m)
+            fm = ym[dof["x1"]] - self.section
+            if abs(fm) < 1e-13 * self.Rc or b - a < 1e-13 * self.Tc:
+                break
+            if fm < 0:
+                a, fa = m, fm
+            else:
+                b, fb = m, fm
+        th = float(np.arctan2(-ym[dof["d1"]], -ym[dof["d0"]]))
+        self.crossings.append((m, float(ym[dof["x0"]]), th))
+
+    def _pattern_done(self):
+        """(pattern, reason) once measured; None to go on."""
+        opt = self.opt
+        c = self.contact
+        if self.periodic_at is None:
+            cr = self.crossings
+            n = len(cr)
+            for k in range(1, min(opt.max_crossings, (n - 1) // 2) + 1):
+                d1 = _return_distance(cr[-1], cr[-1 - k], self.Rc)
+                d2 = _return_distance(cr[-2], cr[-2 - k], self.Rc)
+                self.best_return = min(self.best_return, max(d1, d2))
+                if max(d1, d2) < opt.return_tol:
+                    self.k_period = k
+                    self.period = cr[-1][0] - cr[-1 - k][0]
+                    self.periodic_at = self.t
+                    self.return_distance = max(d1, d2)
+                    self._acc = {"z": None}
+                    break
+            # the straight pattern: no orbit, a contact that has stopped moving (checked once a period)
+            if self.t - self.t0 > 3 * self.Tc and self.t >= self._next_straight_check:
+                import bisect
+                self._next_straight_check = self.t + self.Tc
+                k = bisect.bisect_left(c["t"], self.t - self.Tc)
+                xs, ys = c["x"][k:], c["y"][k:]
+                lat = max(max(xs) - min(xs), max(ys) - min(ys)) / self.Rc
+                if lat < opt.straight_tol and (not self.crossings or self.crossings[-1][0] < self.t - 2 * self.Tc):
+                    self.period = np.nan
+                    self.return_distance = lat
+                    return "straight", f"the contact stopped moving (lateral range {lat:.1e} R_c over a coiling period)"
+            return None
+        if self.t >= self.periodic_at + opt.measure_periods * self.period:
+            return "periodic", ""
+        return None
+
+    def _finish(self, pattern: str, reason: str, wall: float) -> BeltRun:
+        sig = {}
+        periodic = pattern == "periodic"
+        if periodic:
+            name, sig = self.classify()
+            if name in BELT_PATTERNS:
+                pattern = name
+            else:
+                pattern, reason = "other", f"the geometrical model's classifier names it {name!r}"
+        st = self.integ.stats
+        ret = float(getattr(self, "return_distance", self.best_return))
+        return BeltRun(pattern=pattern, periodic=periodic or pattern == "straight", reason=reason,
+                       period=float(self.period), return_distance=ret,
+                       signature=sig, t=self.t, steps=st.steps, rejected_steps=st.rejected,
+                       touchdowns=sum(e.kind == "touchdown" for e in self.events),
+                       rolls=sum(e.kind == "roll" for e in self.events), mass_balance=self.max_mass_error,
+                       power_balance=self.max_power_error, max_penetration=self.max_penetration,
+                       wall_time_s=wall, stats=st.as_dict(),
+                       measure_from=float(self.periodic_at) if self.periodic_at is not None else np.nan)
+
+    def measured(self) -> dict:
+        """The contact series over the measured periods (the last ``measure_periods`` periods)."""
+        c = {k: np.asarray(v) for k, v in self.contact.items()}
+        t0 = self.t - self.opt.measure_periods * self.period if np.isfinite(self.period) else self.t - self.Tc
+        sel = c["t"] >= t0 - 1e-12
+        return {k: v[sel] for k, v in c.items()}
+
+    def classify(self) -> tuple[str, dict]:
+        """The geometrical model's name of the measured orbit and its signature."""
+        from solver.gm import patterns
+
+        m = self.measured()
+        T = self.period
+        n_per = self.opt.measure_periods
+        n = 400
+        tt = m["t"][-1] - T * n_per + np.linspace(0.0, n_per * T, n_per * n + 1)
+        th = np.unwrap(m["theta"])
+        traj = np.column_stack([np.interp(tt, m["t"], m["x"]) / self.Rc, np.interp(tt, m["t"], m["y"]) / self.Rc,
+                                np.interp(tt, m["t"], th)])
+        # mirror symmetry with a half-period shift: (x, y, theta)(t + T/2) = (x, -y, -theta) (mod 2 pi)
+        half = traj[n // 2: n // 2 + n + 1]
+        base = traj[: n + 1]
+        dth = (half[:, 2] + base[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        sym_err = max(np.max(np.abs(half[:, 0] - base[:, 0])), np.max(np.abs(half[:, 1] + base[:, 1])),
+                      np.max(np.abs(dth)))
+        symmetric = bool(sym_err < 20 * self.opt.return_tol)
+        s = (tt - tt[0]) * self.Uc / self.Rc
+        v = self.V / self.Uc
+        sig = patterns.signature(s, traj, v, T * self.Uc / self.Rc, symmetric, n_per)
+        d = sig.as_dict()
+        d["symmetry_error"] = float(sym_err)
+        return patterns.classify(sig, v), d
+
+    # -- checkpoints ----------------------------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """Everything needed to continue the run (numpy arrays and scalars)."""
+        ck = {"y": self.integ.y.getArray().copy(), "t": self.t, "t0": self.t0, "dt": self.integ.dt,
+              "hanging0": self.hanging0, "max_mass_error": self.max_mass_error,
+              "max_power_error": self.max_power_error, "max_penetration": self.max_penetration,
+              "best_return": self.best_return, "next_snapshot": self._next_snapshot,
+              "stats": np.array([self.integ.stats.steps, self.integ.stats.rejected])}
+        for k, v in self.contact.items():
+            ck[f"contact_{k}"] = np.asarray(v)
+        for k, v in self.trace.items():
+            ck[f"trace_{k}"] = np.asarray(v)
+        ck["events"] = np.array([[("touchdown", "roll").index(e.kind), e.t, e.s, e.L_before, e.laid_length,
+                                  e.laid_volume, e.hanging_volume_change] for e in self.events]).reshape(-1, 7)
+        ck["snapshot_t"] = np.array([s[0] for s in self.snapshots])
+        ck["snapshot_vals"] = np.array([s[1] for s in self.snapshots]) if self.snapshots else np.zeros((0,))
+        return ck
+
+    def start_checkpoint(self, ck) -> None:
+        """Continue from :meth:`checkpoint` data (TS restarts at order 1 from its state)."""
+        self._reset_records()
+        self.t, self.t0 = float(ck["t"]), float(ck["t0"])
+        self.hanging0 = float(ck["hanging0"])
+        self.max_mass_error, self.max_power_error = float(ck["max_mass_error"]), float(ck["max_power_error"])
+        self.max_penetration, self.best_return = float(ck["max_penetration"]), float(ck["best_return"])
+        self._next_snapshot = float(ck["next_snapshot"])
+        for k in self.contact:
+            self.contact[k] = list(np.asarray(ck[f"contact_{k}"]))
+        for k in self.trace:
+            self.trace[k] = list(np.asarray(ck[f"trace_{k}"]))
+        for row in np.asarray(ck["events"]).reshape(-1, 7):
+            self.events.append(BeltEvent(("touchdown", "roll")[int(row[0])], *map(float, row[1:])))
+        vals = np.asarray(ck["snapshot_vals"])
+        self.snapshots = [(float(t), vals[j]) for j, t in enumerate(np.asarray(ck["snapshot_t"]))]
+        # the Poincare section history is rebuilt as the run goes on
+        y = np.asarray(ck["y"])
+        self.bvp.u.x.array[:] = y
+        self.integ.restart(self.t, y, float(ck["dt"]))
+        self.integ.stats.steps, self.integ.stats.rejected = (int(v) for v in np.asarray(ck["stats"]))
+        # the last recorded contact point is the state itself: drop it (run() records it again)
+        for k in self.contact:
+            self.contact[k].pop()
+
+
+def _return_distance(a, b, R_c: float) -> float:
+    """Distance between two section crossings (t, x, theta): x in R_c, theta mod 2 pi."""
+    dth = (a[2] - b[2] + np.pi) % (2 * np.pi) - np.pi
+    return max(abs(a[1] - b[1]) / R_c, abs(dth))

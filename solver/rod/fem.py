@@ -309,6 +309,18 @@ class NodalInterpolant:
                 W[:, j] *= diff[:, i] / den
         return c, W, D
 
+    def sampler(self, pts, derivative: bool = False):
+        """A fixed set of points with precomputed weights: ``sampler(values)`` evaluates fast."""
+        pts = np.atleast_1d(np.asarray(pts, dtype=float))
+        c, W, D = self._weights(pts, derivative)
+        idx = self.k * c[:, None] + np.arange(self.k + 1)[None, :]
+        w = D if derivative else W
+
+        def evaluate(values):
+            return np.einsum("mj,mj...->m...", w, np.asarray(values)[idx])
+        evaluate.points = pts
+        return evaluate
+
     def __call__(self, values: np.ndarray, pts, derivative: bool = False) -> np.ndarray:
         """Values (or sigma-derivatives) at ``pts`` of the interpolant of ``values`` (nodes x components)."""
         pts = np.atleast_1d(np.asarray(pts, dtype=float))
@@ -333,3 +345,29 @@ class NodalInterpolant:
                 out[self.k * c + j] = total + part
             total = out[self.k * c + self.k]
         return out
+
+    def quadrature(self):
+        """A fast exact integral over [0, 1]: ``quadrature()(values)`` (Gauss, k + 1 points per cell)."""
+        gx, gw = np.polynomial.legendre.leggauss(self.k + 1)
+        a, b = self.bounds[:-1, None], self.bounds[1:, None]
+        pts = (a + 0.5 * (b - a) * (gx[None, :] + 1.0)).ravel()
+        wts = (0.5 * (b - a) * gw[None, :]).ravel()
+        sample = self.sampler(pts)
+
+        def integrate(values):
+            return np.einsum("g,g...->...", wts, sample(values))
+        return integrate
+
+    def integral(self, values: np.ndarray, a: float, b: float) -> np.ndarray:
+        r"""The integral :math:`\int_a^b` of the interpolant (exact: Gauss on each cell piece)."""
+        values = np.asarray(values, dtype=float)
+        gx, gw = np.polynomial.legendre.leggauss(self.k + 1)
+        lo, hi = (a, b) if a <= b else (b, a)
+        total = np.zeros(values.shape[1:])
+        for c in range(self._cells(np.array([lo]))[0], self._cells(np.array([hi]))[0] + 1):
+            x0, x1 = max(lo, self.bounds[c]), min(hi, self.bounds[c + 1])
+            if x1 <= x0:
+                continue
+            pts = x0 + 0.5 * (x1 - x0) * (gx + 1.0)
+            total = total + 0.5 * (x1 - x0) * np.einsum("g,g...->...", gw, self(values, pts))
+        return total if a <= b else -total

@@ -47,7 +47,7 @@ def set_thread_constants(c, thread) -> None:
         getattr(c, k).value = getattr(thread, k)
 
 
-def rod_fields(bvp, c, frame: str, rates=None, flux=None) -> SimpleNamespace:
+def rod_fields(bvp, c, frame: str, rates=None, flux=None, area=None) -> SimpleNamespace:
     r"""The physical fields of the rod in ``frame`` (see the module docstring).
 
     Args:
@@ -58,6 +58,8 @@ def rod_fields(bvp, c, frame: str, rates=None, flux=None) -> SimpleNamespace:
         rates: ``{"x": x_t, "d": d_t}`` at fixed arc length (lab frame only): the unsteady
             terms of the quasi-static dynamics.
         flux: the flux deviation :math:`q` (UFL scalar): :math:`A = Q(1+q)/U`.
+        area: the scaled section :math:`\hat A` (UFL scalar): :math:`A = (Q/U_0)\hat A`
+            (then the speed is an instantaneous, algebraic unknown).
 
     Returns:
         a namespace with ``x, d, U, N, M, w, Om, L, ez, A, a, I, J, gamma, pi, Q, scales,
@@ -80,7 +82,10 @@ def rod_fields(bvp, c, frame: str, rates=None, flux=None) -> SimpleNamespace:
     M = Msc * vec([b["M0"], b["M1"], b["M2"]])
     w = vec([b["w0"], b["w1"], b["w2"]])
     ez = ufl.as_vector([0.0, 0.0, 1.0])
-    A = Q / U if flux is None else Q * (1.0 + flux) / U
+    if area is not None:
+        A = Q / c.U0 * area
+    else:
+        A = Q / U if flux is None else Q * (1.0 + flux) / U
     R = SimpleNamespace(x=x, d=d, U=U, N=N, M=M, w=w, L=b["L"], ez=ez, A=A, a=ufl.sqrt(A / math.pi),
                         I=A**2 / (4 * math.pi), J=A**2 / (2 * math.pi), gamma=c.gamma, pi=math.pi, Q=Q,
                         scales=(c.U0, Nsc, Msc), M_hat=vec([b["M0"], b["M1"], b["M2"]]))

@@ -91,10 +91,11 @@ class RodProblem:
         time_dependent: the residual may use :math:`\dot y` (:attr:`ut`): the lab-frame
             rates :math:`x_t, d_t` at fixed arc length are built for the fields.
         flux: name of the flux-deviation component :math:`q` (``A = Q(1+q)/U``), if any.
+        area: name of the section component :math:`\hat A` (``A = Q\hat A/U_0``), if any.
     """
 
     def __init__(self, thread: Thread, disc: Discretisation, names, frame: str, *, extra_constants=None,
-                 time_dependent: bool = False, flux: str | None = None):
+                 time_dependent: bool = False, flux: str | None = None, area: str | None = None):
         import ufl
 
         self.thread = thread
@@ -118,7 +119,8 @@ class RodProblem:
             vec = ufl.as_vector
             rates = {"x": vec([at_fixed_s(f"x{k}") for k in range(3)]),
                      "d": vec([at_fixed_s(f"d{k}") for k in range(3)])}
-        self.R = rod_fields(b, self.c, frame, rates=rates, flux=b[flux] if flux else None)
+        self.R = rod_fields(b, self.c, frame, rates=rates, flux=b[flux] if flux else None,
+                            area=b[area] if area else None)
         self.solver = None
         self.check: Callable[[], str] | None = None
         self._diag = None

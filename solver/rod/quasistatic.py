@@ -61,6 +61,10 @@ from solver.rod.terms import state_equations
 #: Components: the 16 rod states (U read as the speed W of the material relative to the
 #: arc-length parametrisation), the free length and the flux deviation.
 STATE = [*RODSTATE, "L", "q"]
+#: The same with the scaled section :math:`\hat A = A U_0/Q` in place of the flux deviation
+#: (``mass="area"``): mass is carried by a differential unknown and the speed is algebraic.
+AREA_STATE = [*RODSTATE, "L", "A"]
+MASS_FORMS = ("flux", "area")
 #: The quasi-static dynamics has no inertia (the seed's limit).
 ALLOWED_TERMS = ("gravity", "stretching", "bending", "twist", "surface_tension")
 
@@ -82,6 +86,13 @@ class QuasiStaticRod:
         petsc_options: PETSc options of the Newton solver (steady solves, time steps).
         laid: also integrate the laid volume and length (:data:`LAID`; the time-dependent
             scene does, the linear stability must not: they add neutral modes).
+        mass: ``"flux"`` (unknown q, :math:`AW = Q(1+q)`, :math:`q' = -LA_t/Q`, q(0) = 0)
+            or ``"area"`` (unknown :math:`\hat A`,
+            :math:`(\hat A\hat W)' = -L\hat A_t/U_0`, :math:`\hat A(0) = 1`): the same
+            dynamics, but with the area form the speed W is instantaneous (algebraic), so a
+            time integrator can restart from a state whose rates are not consistent (a new
+            contact after a touchdown, a belt started at t = 0); the linear stability uses
+            the flux form.
 
     Attributes:
         rod: the :class:`~solver.rod.problem.RodProblem` (``rod.ut`` is :math:`\dot y`).
@@ -89,21 +100,32 @@ class QuasiStaticRod:
     """
 
     def __init__(self, thread: Thread, disc: Discretisation, V: float = 1.0, petsc_options=None,
-                 laid: bool = False):
+                 laid: bool = False, mass: str = "flux"):
         check_terms(thread.terms, required=("gravity", "stretching", "bending", "twist"), allowed=ALLOWED_TERMS)
         if thread.contact != "glued":
             raise ValueError(f"the belt contact is glued; contact={thread.contact!r} is not supported")
-        rod = self.rod = RodProblem(thread, disc, STATE + (LAID if laid else []), "lab",
-                                    extra_constants={"V": float(V)}, time_dependent=True, flux="q")
+        if mass not in MASS_FORMS:
+            raise ValueError(f"mass must be one of {', '.join(MASS_FORMS)}, got {mass!r}")
+        names = (STATE if mass == "flux" else AREA_STATE) + (LAID if laid else [])
+        rod = self.rod = RodProblem(thread, disc, names, "lab", extra_constants={"V": float(V)},
+                                    time_dependent=True, flux="q" if mass == "flux" else None,
+                                    area="A" if mass == "area" else None)
         R, c, b = rod.R, rod.c, rod.bvp
-        L, q = R.L, b["q"]
+        L = R.L
         U = R.U
-        U_t = c.U0 * rod.at_fixed_s("U")
-        A_t = R.Q * rod.at_fixed_s("q") / U - R.Q * (1.0 + q) * U_t / U**2
         rhs = state_equations(R, thread.terms)
         rhs["L"] = 0.0 * L
-        rhs["q"] = -L * A_t / R.Q
-        dirichlet = {**conditions.nozzle(c), "q": 0.0}
+        if mass == "flux":
+            q = b["q"]
+            U_t = c.U0 * rod.at_fixed_s("U")
+            A_t = R.Q * rod.at_fixed_s("q") / U - R.Q * (1.0 + q) * U_t / U**2
+            rhs["q"] = -L * A_t / R.Q
+            dirichlet = {**conditions.nozzle(c), "q": 0.0}
+        else:
+            Ah, Uh = b["A"], b["U"]
+            # (A_hat U_hat)' = -L A_hat_t / U0, with U_hat' from the axial law (rhs["U"])
+            rhs["A"] = -(L * rod.at_fixed_s("A") / c.U0 + Ah * rhs["U"]) / Uh
+            dirichlet = {**conditions.nozzle(c), "A": 1.0}
         contact = conditions.belt(R, c, c.V)
         if laid:
             ut, i = rod.ut, b.index

@@ -19,16 +19,16 @@ and ``radius_profiles.png``.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from cases.dragged_thread import H_RANGE, check_dragged_params, steady_coiling_reference
 from solver import registry
 from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.results import write_columns, write_csv, write_json
-from solver.rod.cli import LEN, DiscParams, ThreadParams, disc_from, thread_from
+from solver.rod.parameters import H_RANGE, LEN, DiscParams, ThreadParams, check_dragged_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
 
@@ -44,23 +44,14 @@ class DraggedSweepParams(ThreadParams, DiscParams):
     V_max_over_Uc: float = param(3.0, "first belt speed, in units of the coiling speed U_c", range=POSITIVE)
     V_min_over_Uc: float = param(0.2, "last belt speed, in units of U_c", range=POSITIVE)
     ds_max: float = param(0.04, "largest arclength step (on ln V, x_c/H, L/H)", range=Range(0, 1, True, False))
-    profiles_at: str = param("0.3,0.6,0.9,1.2,2,3", "belt speeds (units of U_c) for the a(z) comparison")
-    meanders_at: str = param("0.6,0.9", "belt speeds below V_c (units of U_c) for nonlinear quasi-static runs "
-                                             "whose time-averaged a(z) joins the comparison ('' = none)")
+    profiles_at: tuple[float, ...] = param((0.3, 0.6, 0.9, 1.2, 2.0, 3.0),
+                                           "belt speeds (units of U_c) for the a(z) comparison ('' = none)",
+                                           range=Range(0, 100, True, False), allow_empty=True)
+    meanders_at: tuple[float, ...] = param((0.6, 0.9), "belt speeds below V_c (V_c < U_c: units of U_c) for "
+                                           "nonlinear quasi-static runs whose time-averaged a(z) joins the "
+                                           "comparison ('' = none)", range=Range(0, 1, True, True), allow_empty=True)
     meander_time: float = param(60.0, "duration of each nonlinear run", "(nu/g^2)^(1/3)", range=POSITIVE)
     plots: bool = param(True, "write the PNG pictures")
-
-
-def _speeds(text: str) -> list[float]:
-    if not text.strip():
-        return []
-    try:
-        vals = [float(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise ParameterError(f"--profiles-at must be a comma-separated list of numbers, got {text!r}") from None
-    if any(not v > 0 for v in vals):
-        raise ParameterError(f"--profiles-at: speeds must be positive, got {text!r}")
-    return vals
 
 
 def _check(p: DraggedSweepParams) -> None:
@@ -68,8 +59,17 @@ def _check(p: DraggedSweepParams) -> None:
     if not p.V_max_over_Uc > p.V_min_over_Uc:
         raise ParameterError("--V-max-over-Uc must exceed --V-min-over-Uc, got "
                              f"{p.V_max_over_Uc} and {p.V_min_over_Uc}")
-    _speeds(p.profiles_at)
-    _speeds(p.meanders_at)
+
+
+def cost(p: DraggedSweepParams) -> float:
+    """Rough run time [s] at 80 P3 cells.
+
+    About 0.1 s per branch point, 2 s per profile, and 1.5 s per unit of simulated time in each meander run.
+    """
+    scale = p.cells * p.degree / 240
+    branch = 0.1 * math.log(p.V_max_over_Uc / p.V_min_over_Uc) / p.ds_max
+    meanders = len(p.meanders_at) * 1.5 * p.meander_time
+    return 5.0 + scale * (branch + 2.0 * len(p.profiles_at) + meanders)
 
 
 def _row(r, U_c):
@@ -88,7 +88,7 @@ def crossings(V, f):
 
 def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
     """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.stability.simulate`)."""
-    speeds = _speeds(p.meanders_at)
+    speeds = p.meanders_at
     if not speeds:
         return []
     from solver.rod.stability import MeanderStability, simulate
@@ -114,6 +114,12 @@ def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
                         "error": f"the thread dipped through the belt (z = {r.min_z:.3g}): a second touchdown, "
                                  "outside the one-contact model"})
             continue
+        if not np.isfinite(r.frequency):
+            # no lateral oscillation to time: the perturbation decayed, so this speed is above V_c
+            res.append({"V": r.V, "V_over_U_c": v, "min_z": r.min_z,
+                        "error": f"--meanders-at {v:g}: no meanders (the perturbation decayed, so V/U_c = {v:g} is "
+                                 "above the onset V_c/U_c); give speeds below V_c (meander_onset computes it)"})
+            continue
         res.append({"V": r.V, "V_over_U_c": v, "min_z": r.min_z, "U_contact_mean": r.U_contact_mean,
                     "U_contact_mean_over_U_c": r.U_contact_mean / sres.U_c, "y_amplitude": r.y_amplitude,
                     "y_amplitude_over_R_c": r.y_amplitude / sres.R_c, "frequency": r.frequency,
@@ -131,7 +137,9 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     th, record = thread_from(p)
     disc = disc_from(p)
     t0 = time.perf_counter()
-    sres, steady_prof = steady_coiling_reference(th, disc, ctx.petsc_options)
+    from solver.rod.steady import solve_steady
+    coil, sres = solve_steady(th, disc, ctx.petsc_options)
+    steady_prof = coil.profiles()
     U_c = sres.U_c
     bar = None
     if ctx.progress:
@@ -155,7 +163,7 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     nv = len(fixed.bvp.names)
     profiles = []
     (out / "profiles").mkdir(exist_ok=True)
-    for v in _speeds(p.profiles_at):
+    for v in p.profiles_at:
         Vt = v * U_c
         if not (V.min() <= Vt <= V.max()):
             from solver.rod.dragged import solve_dragged
@@ -186,7 +194,8 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
         "a_of_z_max_relative_deviation_from_coiling": a_dev,
         "power_relative_error_max": float(np.nanmax(data["power_relative_error"])),
         "meanders": [{k: v for k, v in m.items() if k != "profile"} for m in meanders],
-        "wall_time_s": t_branch, "converged": True,
+        "timings_s": {"branch": t_branch, "total": time.perf_counter() - t0},
+        "wall_time_s": time.perf_counter() - t0, "converged": True,
     }
     write_json(out / "params.json", summary["params"])
     files = ["branch.csv", "summary.json", "params.json", "profiles/"]
@@ -200,7 +209,7 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     summary["files"] = files
     write_json(out / "summary.json", summary)
     print(f"dragged sweep H={th.H:g}: {len(rows)} points, V/U_c from {V[0] / U_c:.3g} to {V[-1] / U_c:.3g} "
-          f"(U_c = {U_c:.6g}), {t_branch:.1f} s")
+          f"(U_c = {U_c:.6g}); branch {t_branch:.1f} s, total {time.perf_counter() - t0:.1f} s")
     for m in meanders:
         if "error" in m:
             print(f"  meanders at V/U_c = {m['V_over_U_c']:.3g}: run failed ({m['error']})")
@@ -215,4 +224,5 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
 
 
 registry.register("dragged_sweep", "steady dragged thread: pseudo-arclength branch in the belt speed V",
-                  DraggedSweepParams, run, terms=("gravity", "stretching", "bending", "twist"), check=_check)
+                  DraggedSweepParams, run, terms=("gravity", "stretching", "bending", "twist"), check=_check,
+                  cost=cost)

@@ -25,14 +25,20 @@ import time
 from dataclasses import dataclass
 
 from solver import registry
-from solver.params import POSITIVE, ParameterError, Range, as_dict, param
+from solver.params import POSITIVE, as_dict, param
 from solver.results import write_json
-from solver.rod.cli import LEN, SPEED, DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
+from solver.rod.parameters import (
+    H_RANGE,
+    LEN,
+    SPEED,
+    DiscParams,
+    ThreadParams,
+    check_dragged_params,
+    disc_from,
+    thread_from,
+)
 
 log = logging.getLogger(__name__)
-
-#: Fall heights the dragged-thread solver is validated for (the seed works at 0.5..1.4).
-H_RANGE = Range(0.2, 2.0, False, False)
 
 
 @dataclass(frozen=True)
@@ -46,14 +52,9 @@ class DraggedParams(ThreadParams, DiscParams):
     plots: bool = param(True, "write the PNG pictures")
 
 
-def check_dragged_params(p) -> None:
-    """Cross-field checks shared by the dragged cases."""
-    check_thread_params(p)
-    if p.contact != "glued":
-        raise ParameterError("--contact: the belt contact of the dragged thread is glued (no slip, no rotation); "
-                             f"got {p.contact!r}")
-    if getattr(p, "V_si", None) is not None and p.nu is None:
-        raise ParameterError("--V-si needs --nu (the speed scale is (nu g)^(1/3))")
+def cost(p: DraggedParams) -> float:
+    """Rough run time [s]: about 1.5 s for the continuation to V, 1.5 s for the coiling reference (80 P3 cells)."""
+    return 2.0 + (1.5 + (1.5 if p.compare_coiling else 0.0)) * p.cells * p.degree / 240
 
 
 def belt_speed(p) -> float:
@@ -62,14 +63,6 @@ def belt_speed(p) -> float:
         from solver.units import Scales
         return p.V_si / Scales(p.nu, p.g).speed
     return p.V
-
-
-def steady_coiling_reference(th, disc, petsc_options):
-    """U_c, Omega_c, R_c and the a(z) profile of steady coiling at the same thread."""
-    from solver.rod.steady import SteadyCoiling, solve_robust
-    prob = SteadyCoiling(th.with_(contact="glued"), disc, petsc_options)
-    res, _ = solve_robust(prob)
-    return res, prob.profiles()
 
 
 def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
@@ -94,8 +87,10 @@ def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     steady_prof = None
     if p.compare_coiling:
         from solver.errors import SolveError
+        from solver.rod.steady import solve_steady
         try:
-            sres, steady_prof = steady_coiling_reference(th, disc, ctx.petsc_options)
+            coil, sres = solve_steady(th, disc, ctx.petsc_options)
+            steady_prof = coil.profiles()
         except SolveError as e:
             # the dragged solution stands on its own: report the missing comparison
             log.warning("steady-coiling reference failed: %s", e)
@@ -143,5 +138,5 @@ def _report(s: dict) -> None:
 registry.register("dragged_thread", "steady thread on a moving belt: catenary, heel, contact position (FE rod)",
                   DraggedParams, run, terms=("gravity", "stretching", "bending", "twist",
                                              "inertia (optional)", "surface_tension (optional)"),
-                  check=check_dragged_params)
+                  check=check_dragged_params, cost=cost)
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from solver import registry
 from solver.gm.cli import LawParams
-from solver.params import Range, as_dict, param
+from solver.params import Range, as_dict, exclusive, param
 
 
 @dataclass(frozen=True)
@@ -33,6 +33,13 @@ class GMBifurcationParams(LawParams):
                            "0.66 < v < 0.82; slow: long periods)")
     depth: int = param(1, "levels of branch switching at SB/PD points", range=Range(0, 3, False, False))
     plots: bool = param(True, "write the PNG picture")
+
+
+def check(p: GMBifurcationParams) -> None:
+    """The curvature law is valid."""
+    from solver.gm.cli import law_from
+    exclusive(p, "b", "kappa_table", why="the table replaces the seed's fit")
+    law_from(p)
 
 
 def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
@@ -82,4 +89,4 @@ def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
 
 registry.register("gm_bifurcation", "geometrical model: continuation of periodic branches, Floquet stability, "
                   "fold/PD/torus/symmetry-breaking points", GMBifurcationParams, run,
-                  terms=("geometrical_model",))
+                  terms=("geometrical_model",), check=check)

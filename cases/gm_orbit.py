@@ -21,7 +21,7 @@ import numpy as np
 
 from solver import registry
 from solver.gm.cli import LawParams
-from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
+from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, given, param
 
 
 @dataclass(frozen=True)
@@ -43,14 +43,25 @@ class GMOrbitParams(LawParams):
 
 
 def check(p: GMOrbitParams) -> None:
-    """A start state is given completely or not at all."""
-    given = [x is not None for x in (p.start_x, p.start_y, p.start_theta)]
-    if any(given) and not all(given):
+    """The curvature law is valid; a start state is given completely or not at all, and not with --perturbation."""
+    from solver.gm.cli import law_from
+    exclusive(p, "b", "kappa_table", why="the table replaces the seed's fit")
+    law_from(p)
+    start = [x is not None for x in (p.start_x, p.start_y, p.start_theta)]
+    if any(start) and not all(start):
         raise ParameterError("--start-x, --start-y and --start-theta go together")
+    if all(start) and "perturbation" in given(p):
+        raise ParameterError("--perturbation and --start-x contradict each other: the perturbation offsets the "
+                             "default start (the coil), which --start-x/--start-y/--start-theta replace")
     for name in ("start_x", "start_y", "start_theta"):
         x = getattr(p, name)
         if x is not None and not abs(x) < 1e6:
             raise ParameterError(f"--{name.replace('_', '-')} must be a finite number below 1e6 in modulus, got {x!r}")
+
+
+def cost(p: GMOrbitParams) -> float:
+    """Rough run time [s]: about 0.5 s for the orbit, 15 ms per ramp step, with the default RK4 step."""
+    return 1.0 + (0.5 + 0.015 * p.ramp) * (0.01 / p.h)
 
 
 def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
@@ -123,4 +134,4 @@ def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
 
 
 registry.register("gm_orbit", "geometrical model: attracting periodic orbit at v = V/U_c, Floquet multipliers, pattern",
-                  GMOrbitParams, run, terms=("geometrical_model",), check=check)
+                  GMOrbitParams, run, terms=("geometrical_model",), check=check, cost=cost)

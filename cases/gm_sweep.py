@@ -19,7 +19,7 @@ import numpy as np
 
 from solver import registry
 from solver.gm.cli import LawParams
-from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
+from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, param
 
 
 @dataclass(frozen=True)
@@ -33,9 +33,17 @@ class GMSweepParams(LawParams):
 
 
 def check(p: GMSweepParams) -> None:
-    """v_min < v_max."""
+    """The curvature law is valid; v_min < v_max."""
+    from solver.gm.cli import law_from
+    exclusive(p, "b", "kappa_table", why="the table replaces the seed's fit")
+    law_from(p)
     if not p.v_min < p.v_max:
         raise ParameterError(f"--v-min must be below --v-max, got {p.v_min:g} >= {p.v_max:g}")
+
+
+def cost(p: GMSweepParams) -> float:
+    """Rough run time [s]: about 15 ms per orbit (two per value of v) with the default RK4 step."""
+    return 2.0 + 0.015 * 2 * p.points * (0.01 / p.h)
 
 
 @dataclass
@@ -158,4 +166,5 @@ def _down_start(last_up: _Row) -> np.ndarray:
 
 
 registry.register("gm_sweep", "geometrical model: quasi-static sweeps of v up and down (patterns, hysteresis)",
-                  GMSweepParams, run, terms=("geometrical_model",), check=check, resumable=True)
+                  GMSweepParams, run, terms=("geometrical_model",), check=check, resumable=True,
+                  cost=cost)

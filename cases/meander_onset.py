@@ -28,39 +28,38 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cases.dragged_thread import H_RANGE, check_dragged_params, steady_coiling_reference
 from solver import registry
 from solver.errors import SolveError
-from solver.params import POSITIVE, ParameterError, Range, as_dict, param
+from solver.params import as_dict, param
 from solver.results import write_columns, write_csv, write_json
-from solver.rod.cli import LEN, DiscParams, ThreadParams, disc_from, thread_from
+from solver.rod.parameters import (
+    H_RANGE,
+    LEN,
+    DiscParams,
+    OnsetSearchParams,
+    ThreadParams,
+    check_onset_params,
+    disc_from,
+    thread_from,
+)
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class MeanderOnsetParams(ThreadParams, DiscParams):
+class MeanderOnsetParams(OnsetSearchParams, ThreadParams, DiscParams):
     """Parameters of the onset computation."""
 
     H: float = param(0.8, "fall height (nozzle to belt)", LEN, range=H_RANGE)
-    V_hi_over_Uc: float = param(2.0, "first (stable) belt speed of the scan, units of U_c", range=POSITIVE)
-    V_lo_over_Uc: float = param(0.5, "last belt speed of the scan, units of U_c", range=POSITIVE)
-    scan_points: int = param(10, "log-spaced belt speeds in the scan", range=Range(3, 1000, False, False))
-    nev: int = param(30, "eigenvalues computed per symmetry family", range=Range(4, 500, False, False))
-    target: float = param(0.0, "shift of the shift-and-invert spectral transformation", "(g^2/nu)^(1/3)")
-    tol: float = param(1e-8, "relative tolerance on V_c", range=Range(0, 1e-2, True, False))
     time_check: bool = param(True, "confirm by backward-Euler runs of a small out-of-plane perturbation at "
                                    "(1 -+ 3 %) V_c")
     plots: bool = param(True, "write the PNG pictures")
 
 
-def _check(p: MeanderOnsetParams) -> None:
-    check_dragged_params(p)
-    if p.inertia:
-        raise ParameterError("--inertia: the meander stability is quasi-static (inertia-free), as in the seed")
-    if not p.V_hi_over_Uc > p.V_lo_over_Uc:
-        raise ParameterError("--V-hi-over-Uc must exceed --V-lo-over-Uc, got "
-                             f"{p.V_hi_over_Uc} and {p.V_lo_over_Uc}")
+def cost(p: MeanderOnsetParams) -> float:
+    """Rough run time [s]: about 0.5 s per steady+eigen solve at 80 P3 cells (about 35), 25 s for the time check."""
+    scale = p.cells * p.degree / 240
+    return 5.0 + scale * (0.5 * (p.scan_points + 25) * p.nev / 30 + (25.0 if p.time_check else 0.0))
 
 
 def compute_onset(th, disc, petsc_options, p, U_c: float, stab=None, progress=None, Omega_c: float | None = None):
@@ -125,7 +124,8 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
     th, record = thread_from(p)
     disc = disc_from(p)
     t0 = time.perf_counter()
-    sres, _ = steady_coiling_reference(th, disc, ctx.petsc_options)
+    from solver.rod.steady import solve_steady
+    _, sres = solve_steady(th, disc, ctx.petsc_options)
     U_c, Om_c = sres.U_c, sres.Omega_c
     t_coil = time.perf_counter() - t0
     bar = None
@@ -226,4 +226,5 @@ def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
 
 
 registry.register("meander_onset", "onset of meandering: V_c from the linear stability of the dragged thread (SLEPc)",
-                  MeanderOnsetParams, run, terms=("gravity", "stretching", "bending", "twist"), check=_check)
+                  MeanderOnsetParams, run, terms=("gravity", "stretching", "bending", "twist"),
+                  check=check_onset_params, cost=cost)

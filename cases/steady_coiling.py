@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from solver import registry
 from solver.params import as_dict, param
 from solver.results import write_json
-from solver.rod.cli import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
+from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +36,11 @@ class SteadyCoilingParams(ThreadParams, DiscParams):
 
 
 TERMS = ("gravity", "stretching", "bending", "twist", "inertia (optional)", "surface_tension (optional)")
+
+
+def cost(p: SteadyCoilingParams) -> float:
+    """Rough run time [s]: about 1.5 s per solve at 80 P3 cells, linear in the unknowns."""
+    return 3.0 + 1.5 * (2 if p.compare_contact else 1) * p.cells * p.degree / 240
 
 
 def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
@@ -112,4 +117,4 @@ def _report(s: dict) -> None:
 
 
 registry.register("steady_coiling", "steady coiling on a fixed plate: Omega_c, R_c, U_c, a(z) (FE rod, SNES)",
-                  SteadyCoilingParams, run, terms=TERMS, check=check_thread_params)
+                  SteadyCoilingParams, run, terms=TERMS, check=check_thread_params, cost=cost)

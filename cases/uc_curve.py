@@ -19,13 +19,14 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from solver import registry
-from solver.params import POSITIVE, ParameterError, Range, as_dict, param
+from solver.params import POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.results import write_csv, write_json
-from solver.rod.cli import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
+from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
 
 COLUMNS = ["H", "Omega_c", "R_c", "U_c", "L", "free_fall_speed", "a_contact", "kappa_contact",
            "newton_iterations", "power_relative_error"]
@@ -33,7 +34,9 @@ COLUMNS = ["H", "Omega_c", "R_c", "U_c", "L", "free_fall_speed", "a_contact", "k
 
 @dataclass(frozen=True)
 class UcCurveParams(ThreadParams, DiscParams):
-    """Parameters of the U_c(H) sweep (the thread's --H is ignored: the range is swept)."""
+    """Parameters of the U_c(H) sweep (no --H, --H-si: the range --H-min..--H-max is swept)."""
+
+    unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
 
     H_min: float = param(0.5, "first fall height", "(nu^2/g)^(1/3)", range=POSITIVE)
     H_max: float = param(1.4, "last fall height", "(nu^2/g)^(1/3)", range=POSITIVE)
@@ -47,6 +50,15 @@ def _check(p: UcCurveParams) -> None:
     check_thread_params(p)
     if not p.H_max > p.H_min:
         raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
+    if p.inertia and not p.arclength and "arclength" in given(p):
+        raise ParameterError("--no-arclength and --inertia contradict each other: with inertia the curve has folds "
+                             "and is always followed by pseudo-arclength continuation")
+
+
+def cost(p: UcCurveParams) -> float:
+    """Rough run time [s]: build and first solve, then about 0.1 s per point at 80 P3 cells."""
+    per_point = (0.25 if (p.inertia or p.arclength) else 0.1) * p.cells * p.degree / 240
+    return 5.0 + per_point * p.points
 
 
 def _row(H, r, U0):
@@ -160,4 +172,4 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
 
 registry.register("uc_curve", "U_c(H), R_c(H), Omega_c(H) by continuation in H (pseudo-arclength with inertia)",
                   UcCurveParams, run, terms=("gravity", "stretching", "bending", "twist", "inertia (optional)"),
-                  check=_check, resumable=True)
+                  check=_check, resumable=True, cost=cost)

@@ -7,27 +7,48 @@ Examples::
     python -m solver.case steady_coiling --H 1.0 --out out/h1 -snes_monitor
 
 Every parameter of a case is a ``--name value`` flag generated from the case's parameter
-dataclass (see :mod:`solver.params`). Single-dash options with an underscore (``-snes_rtol
-1e-12``, ``-snes_monitor``) are passed to PETSc. Exit status: 0 on success; 2 on bad input
-or on a solve that failed (one line on stderr, no traceback, no results folder written).
+dataclass (see :mod:`solver.params`); lists of numbers are written ``0.3,0.6``.
+Single-dash options with an underscore (``-snes_rtol 1e-12``, ``-snes_monitor``) are passed
+to PETSc. Exit status: 0 on success; 2 on bad input, on a results folder that may not be
+written, or on a solve that failed (one line on stderr, no traceback, no results folder
+written); 130 on Ctrl-C and 143 on SIGTERM (nothing written; a resumable case continues
+from where it stopped when run again).
+
+Results folder (``--out``, default ``out/<case>``): an existing results folder of the same
+case is replaced; anything else is refused unless ``--overwrite`` is given (see
+:mod:`solver.results`). Two runs into one folder at the same time: the second is refused.
+Under ``mpirun`` only rank 0 writes the folder and prints.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import math
+import os
 import re
+import signal
 import sys
 import time
 from pathlib import Path
 
+from solver import parallel, registry
 from solver import params as P
-from solver import registry
 from solver.errors import ParameterError, SolveError
-from solver.results import ResultsFolder
+from solver.results import OutputError, ResultsFolder, check_destination
 
 _PETSC_OPT = re.compile(r"^-[A-Za-z][A-Za-z0-9]*_[A-Za-z0-9_]*$")
 _NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+#: Runs estimated longer than this get a warning with the estimate before they start.
+LONG_RUN_S = 600.0
+
+OUT_HELP = ("results folder (default out/%s). An existing results folder of this case is replaced; "
+            "any other existing file or folder is refused unless --overwrite is given")
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, turned into an exception so that temporary folders are cleaned up."""
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -54,73 +75,128 @@ def split_petsc_options(argv: list[str]) -> tuple[list[str], dict]:
     return rest, opts
 
 
-def _number_type(f, t):
+def _where(f) -> str:
     rng = f.metadata.get("range")
-    flag = "--" + f.name.replace("_", "-")
+    return f" in {rng}" if rng else ""
 
+
+def _number_type(f, t):
     def conv(text: str):
         try:
             v = t(text)
         except ValueError:
             kind = "an integer" if t is int else "a number"
-            where = f" in {rng}" if rng else ""
-            raise argparse.ArgumentTypeError(f"expected {kind}{where}, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"expected {kind}{_where(f)}, got {text!r}") from None
         if t is float and not math.isfinite(v):
-            where = f" in {rng}" if rng else ""
-            raise argparse.ArgumentTypeError(f"expected a finite number{where}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected a finite number{_where(f)}, got {text!r}")
         return v
 
-    conv.__name__ = flag
+    conv.__name__ = P.flag(f.name)
     return conv
 
 
+def _list_type(f):
+    def conv(text: str):
+        try:
+            return P.parse_numbers(text, allow_empty=bool(f.metadata.get("allow_empty")))
+        except ValueError as e:
+            raise argparse.ArgumentTypeError(f"{e} (entries{_where(f)})") from None
+
+    conv.__name__ = P.flag(f.name)
+    return conv
+
+
+def _text_type(f):
+    def conv(text: str):
+        if not text.strip():
+            raise argparse.ArgumentTypeError("expected a non-empty value, got ''")
+        return text
+
+    conv.__name__ = P.flag(f.name)
+    return conv
+
+
+def _help(f) -> str:
+    md = f.metadata
+    unit = f" [{md['unit']}]" if md.get("unit") else ""
+    rng = f" Range {md['range']}." if md.get("range") else ""
+    if f.default is None:
+        default = " Default: not given."
+    elif isinstance(f.default, bool):
+        default = f" Default: {P.flag(f.name) if f.default else '--no-' + P.flag(f.name)[2:]}."
+    else:
+        default = f" Default: {P.format_value(f.default)}."
+    # argparse %-formats help texts: a literal % must be doubled
+    return f"{md.get('help', '')}{unit}.{rng}{default}".replace("%", "%%")
+
+
 def build_parser(spec: registry.CaseSpec) -> argparse.ArgumentParser:
-    """An argparse parser generated from the case's parameter dataclass."""
-    ap = _OneLineParser(prog=f"python -m solver.case {spec.name}", description=spec.summary,
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """An argparse parser generated from the case's parameter dataclass.
+
+    No flag has an argparse default (they are SUPPRESSed), so the namespace holds exactly
+    the flags the user gave; :func:`parse_case_args` fills in the dataclass defaults.
+    """
+    ap = _OneLineParser(prog=f"python -m solver.case {spec.name}", description=spec.summary.replace("%", "%%"),
+                        allow_abbrev=False, argument_default=argparse.SUPPRESS)
     for f in P.spec(spec.params):
         t = P.field_type(f)
-        md = f.metadata
-        flag = "--" + f.name.replace("_", "-")
-        unit = f" [{md['unit']}]" if md.get("unit") else ""
-        rng = f" range {md['range']}." if md.get("range") else ""
-        help_ = f"{md.get('help', '')}{unit}.{rng}"
+        kw = dict(dest=f.name, help=_help(f))
         if t is bool:
-            ap.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
-                            default=f.default, help=help_)
+            ap.add_argument(P.flag(f.name), action=argparse.BooleanOptionalAction, **kw)
         elif t in (int, float):
-            ap.add_argument(flag, dest=f.name, type=_number_type(f, t), default=f.default,
-                            help=help_, metavar="X")
+            ap.add_argument(P.flag(f.name), type=_number_type(f, t), metavar="X", **kw)
+        elif t is tuple:
+            ap.add_argument(P.flag(f.name), type=_list_type(f), metavar="X,Y,...", **kw)
         else:
-            ap.add_argument(flag, dest=f.name, default=f.default, help=help_,
-                            choices=md.get("choices"), metavar="S")
-    ap.add_argument("--out", type=Path, default=Path("out") / spec.name,
-                    help="results folder (written atomically)")
+            choices = f.metadata.get("choices")
+            ap.add_argument(P.flag(f.name), type=None if choices else _text_type(f), choices=choices,
+                            metavar="{" + ",".join(choices) + "}" if choices else "S", **kw)
+    ap.add_argument("--out", help=OUT_HELP % spec.name)
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace the --out folder or file whatever it holds (never the working folder "
+                         "or a folder containing it)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return ap
 
 
+def _unknown(spec, argv: list[str], tok: str) -> ParameterError:
+    if tok.startswith("-"):
+        valid = ", ".join(P.flag(f.name) for f in P.spec(spec.params))
+        return ParameterError(f"unknown parameter {tok} for case {spec.name} (valid: {valid}, --out, --overwrite)")
+    k = argv.index(tok)
+    after = f" after {argv[k - 1]}" if k > 0 else ""
+    return ParameterError(f"unexpected value {tok!r}{after} (a switch takes no value; values follow --name)")
+
+
 def parse_case_args(spec: registry.CaseSpec, argv: list[str]):
-    """Parse and validate the arguments of one case.
+    """Parse and validate the arguments of one case, including its results folder.
 
     Returns:
-        (params instance, argparse namespace, PETSc options dict)
+        (params instance, argparse namespace, PETSc options dict); the namespace has
+        ``out`` (as given), ``out_path`` (absolute), ``overwrite``, ``no_progress`` and
+        ``verbose``.
 
     Raises:
-        ParameterError: on any bad or unknown parameter.
+        ParameterError: on any bad, unknown or contradictory parameter, or an ``--out``
+            that may not be written.
     """
     argv, petsc = split_petsc_options(argv)
     ap = build_parser(spec)
     ns, unknown = ap.parse_known_args(argv)
     if unknown:
-        valid = ", ".join("--" + f.name.replace("_", "-") for f in P.spec(spec.params))
-        raise ParameterError(f"unknown parameter {unknown[0]} for case {spec.name} (valid: {valid}, --out)")
-    values = {f.name: getattr(ns, f.name) for f in P.spec(spec.params)}
-    prm = spec.params(**values)
+        raise _unknown(spec, argv, unknown[0])
+    names = [f.name for f in P.spec(spec.params)]
+    given = [n for n in names if hasattr(ns, n)]
+    prm = P.make(spec.params, {n: getattr(ns, n) for n in given}, given)
     P.validate(prm)
     if spec.check is not None:
         spec.check(prm)
+    ns.out = getattr(ns, "out", str(Path("out") / spec.name))
+    ns.overwrite = getattr(ns, "overwrite", False)
+    ns.no_progress = getattr(ns, "no_progress", False)
+    ns.verbose = getattr(ns, "verbose", False)
+    ns.out_path = check_destination(ns.out, spec.name, ns.overwrite)
     return prm, ns, petsc
 
 
@@ -132,9 +208,39 @@ def _list_cases() -> str:
     return "\n".join(lines)
 
 
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.0f} min"
+    if s < 2 * 86400:
+        return f"{s / 3600:.1f} h"
+    return f"{s / 86400:.1f} days"
+
+
+def estimate_warning(spec: registry.CaseSpec, prm, ranks: int = 1) -> str | None:
+    """A warning line when the case's cost estimate exceeds :data:`LONG_RUN_S`, else None."""
+    if spec.cost is None:
+        return None
+    est = spec.cost(prm) / (ranks if spec.parallel else 1)
+    if est <= LONG_RUN_S:
+        return None
+    again = "; run it again to resume" if spec.resumable else ""
+    return (f"warning: this run is estimated to take about {_duration(est)} on a 2-core machine "
+            f"(check the sizes you gave); Ctrl-C stops it{again}")
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one case from the command line; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    # cffi/setuptools print their build commands (gcc lines) when the form compiler builds
+    # a new form, unless setuptools uses the standard library's distutils; setuptools is
+    # first imported by the JIT, after this
+    os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
     registry.discover()
     if not argv or argv[0] in ("--list", "-l"):
         print(_list_cases())
@@ -144,40 +250,62 @@ def main(argv: list[str] | None = None) -> int:
         print()
         print(_list_cases())
         return 0
+    comm, rank, size = parallel.world()
     name, rest = argv[0], argv[1:]
-    prog = "solver.case"
+    prog = f"solver.case {name}"
+
+    def error(msg: str) -> None:
+        # the ranks of an MPI job see the same input: rank 0 speaks for all
+        if rank == 0:
+            print(f"{prog}: error: {msg}", file=sys.stderr)
+
     try:
         spec = registry.get(name)
     except KeyError as e:
-        print(f"{prog}: error: {e.args[0]}", file=sys.stderr)
+        error(e.args[0])
         return 2
     try:
         prm, ns, petsc = parse_case_args(spec, rest)
     except ParameterError as e:
-        print(f"{prog} {name}: error: {e}", file=sys.stderr)
+        error(str(e))
         return 2
-    logging.basicConfig(level=logging.DEBUG if ns.verbose else logging.INFO,
-                        format="%(message)s")
+    logging.basicConfig(level=logging.DEBUG if ns.verbose else logging.INFO, format="%(message)s")
+    if rank == 0:
+        warn = estimate_warning(spec, prm, size)
+        if warn:
+            print(warn, file=sys.stderr)
+        if size > 1 and not spec.parallel:
+            print(f"warning: {name} runs on one rank; the other {size - 1} MPI ranks stay idle", file=sys.stderr)
+    signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()
-    resume = Path(ns.out).resolve().with_name(f".{Path(ns.out).name}.resume") if spec.resumable else None
+    works = rank == 0 or spec.parallel
+    folder = ResultsFolder(ns.out, spec.name, overwrite=ns.overwrite, resumable=spec.resumable,
+                           comm=comm if size > 1 else None)
     try:
-        with ResultsFolder(ns.out) as tmp:
-            ctx = registry.RunContext(out=tmp, petsc_options=petsc, progress=not ns.no_progress,
-                                      resume_dir=resume)
-            spec.run(prm, ctx)
+        with folder as tmp:
+            if works:
+                ctx = registry.RunContext(out=tmp, petsc_options=petsc, progress=not ns.no_progress and rank == 0,
+                                          resume_dir=folder.resume_dir)
+                quiet = open(os.devnull, "w") if rank != 0 else None
+                with contextlib.redirect_stdout(quiet) if quiet else contextlib.nullcontext():
+                    spec.run(prm, ctx)
     except (ParameterError, SolveError) as e:
+        if isinstance(e, OutputError) and e.quiet:
+            return 2
         extra = ""
         if isinstance(e, SolveError) and e.reason:
             extra = f" [reason {e.reason}, residual {e.residual:.3e}, {e.iterations} iterations]"
-        print(f"{prog} {name}: error: {e}{extra}", file=sys.stderr)
+        where = f" (MPI rank {rank})" if rank != 0 else ""
+        print(f"{prog}: error: {e}{extra}{where}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{prog} {name}: interrupted; no results written", file=sys.stderr)
-        return 130
-    if resume is not None and resume.exists():
-        import shutil
-        shutil.rmtree(resume, ignore_errors=True)
-    print(f"results: {Path(ns.out)}  ({time.perf_counter() - t0:.2f} s)")
+    except KeyboardInterrupt as e:
+        if rank == 0:
+            resume = "; run it again to resume" if spec.resumable else ""
+            print(f"{prog}: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; "
+                  f"no results written{resume}", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
+    if rank == 0:
+        print(f"results: {ns.out}  ({time.perf_counter() - t0:.2f} s)")
     return 0
 
 

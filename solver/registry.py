@@ -39,7 +39,21 @@ class RunContext:
 
 @dataclass(frozen=True)
 class CaseSpec:
-    """A registered case."""
+    """A registered case.
+
+    Attributes:
+        name: the case's name on the command line.
+        summary: one line for ``--list``.
+        params: the parameter dataclass.
+        run: ``run(params, ctx) -> summary dict``.
+        terms: the physics terms it assembles (documentation).
+        check: cross-field rules, ``check(params)`` raising ParameterError.
+        resumable: an interrupted run continues from ``ctx.resume_dir``.
+        cost: ``cost(params) -> seconds``, a rough serial run-time estimate on this
+            project's 2-core machine; the command line warns before a long run.
+        parallel: ``run`` distributes its work over MPI ranks itself (with
+            :mod:`solver.parallel`); other cases run on rank 0 only under ``mpirun``.
+    """
 
     name: str
     summary: str
@@ -48,14 +62,17 @@ class CaseSpec:
     terms: tuple = ()
     check: Callable[[Any], None] | None = None
     resumable: bool = False
+    cost: Callable[[Any], float] | None = None
+    parallel: bool = False
 
 
 def register(name: str, summary: str, params: type, run: Callable, *, terms=(),
-             check: Callable | None = None, resumable: bool = False) -> CaseSpec:
+             check: Callable | None = None, resumable: bool = False, cost: Callable | None = None,
+             parallel: bool = False) -> CaseSpec:
     """Register a case by name (called by case modules at import)."""
     if not dataclasses.is_dataclass(params):
         raise TypeError(f"case {name}: params must be a dataclass")
-    spec = CaseSpec(name, summary, params, run, tuple(terms), check, resumable)
+    spec = CaseSpec(name, summary, params, run, tuple(terms), check, resumable, cost, parallel)
     _CASES[name] = spec
     return spec
 

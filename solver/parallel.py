@@ -1,0 +1,297 @@
+"""Parallel sweeps over independent items: local processes or MPI ranks, resumable per item.
+
+A sweep is a list of items (fall heights, (H, V) points of a phase diagram, ...) and a
+picklable worker function ``fn(item, cache) -> result``, each item independent of the
+others. :func:`run_items` computes them
+
+* serially, in this process;
+* on ``workers`` local processes (``multiprocessing``, spawn start method: each process
+  builds its own PETSc objects), items handed out one at a time as processes become free;
+* on the ranks of an MPI job (``mpirun -n K python -m solver.case ...``): items dealt
+  round-robin to the ranks, each rank working on ``MPI.COMM_SELF`` meshes. Any number of
+  ranks works with any number of items, including ranks that get none.
+
+``cache`` is a dict that lives as long as the process (serial run, pool process or MPI
+rank) during one sweep: a worker keeps its meshes and solvers there to reuse them for its
+next item. Exceptions of the types in ``catch`` are recorded as the item's error (the
+sweep goes on); any other exception stops the sweep.
+
+Results come back to the root (rank 0, or the calling process) in item order. Each
+finished item is saved at once (atomically, one file per item) in ``resume_dir`` if one is
+given, so an interrupted sweep started again with the same ``fingerprint`` (typically the
+case's parameters) computes only the items still missing; a different fingerprint starts
+afresh. Progress is shown on the root.
+
+MPI and PETSc. PETSc's initialisation is collective over ``COMM_WORLD``: a rank that
+starts PETSc alone waits for the others forever. :func:`world` therefore initialises
+PETSc (and SLEPc) on every rank as soon as it finds it is running under ``mpirun``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+_TAG = 7301
+_LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
+_WORLD: tuple | None = None
+
+
+def world() -> tuple[Any, int, int]:
+    """The MPI job as (comm, rank, size); (None, 0, 1) when not started by an MPI launcher.
+
+    mpi4py is imported only when a launcher's environment variables are present, so a
+    plain run does not pay for MPI. With more than one rank, PETSc and SLEPc are
+    initialised here, on every rank together (see the module docstring).
+    """
+    global _WORLD
+    if _WORLD is not None:
+        return _WORLD
+    if not any(k in os.environ for k in _LAUNCHER_VARS):
+        _WORLD = (None, 0, 1)
+        return _WORLD
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    if comm.Get_size() > 1:
+        import petsc4py.PETSc  # noqa: F401  (collective initialisation)
+        try:
+            import slepc4py.SLEPc  # noqa: F401
+        except ImportError:       # pragma: no cover  (slepc4py is a dependency of the belt cases)
+            pass
+    _WORLD = (comm if comm.Get_size() > 1 else None, comm.Get_rank(), comm.Get_size())
+    return _WORLD
+
+
+@dataclass
+class Outcome:
+    """One item of a sweep, done.
+
+    Attributes:
+        index: position of the item in the list.
+        item: the item.
+        result: what the worker returned (None if it failed).
+        error: the message of a caught exception, else None.
+        worker: the process (0..workers-1) or MPI rank that computed it.
+        wall_time_s: time spent on it.
+        resumed: loaded from the resume folder of an earlier run.
+    """
+
+    index: int
+    item: Any
+    result: Any = None
+    error: str | None = None
+    worker: int = 0
+    wall_time_s: float = 0.0
+    resumed: bool = False
+
+
+@dataclass
+class Sweep:
+    """The outcomes of a sweep (on the root), in item order, and how it was run."""
+
+    outcomes: list[Outcome]
+    layout: str
+    workers: int
+    resumed: int = 0
+    wall_time_s: float = 0.0
+    failed: list[Outcome] = field(default_factory=list)
+
+
+def _compute(fn, index, item, cache, catch, worker) -> Outcome:
+    t0 = time.perf_counter()
+    try:
+        res, err = fn(item, cache), None
+    except catch as e:     # noqa: B030  (a tuple of exception types, given by the caller)
+        res, err = None, str(e) or type(e).__name__
+    return Outcome(index, item, res, err, worker, time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------
+# resume folder: meta.json (fingerprint) and one pickle per finished item
+
+
+def _item_file(folder: Path, index: int) -> Path:
+    return folder / f"item-{index:06d}.pkl"
+
+
+def _save(folder: Path | None, o: Outcome) -> None:
+    if folder is None:
+        return
+    from solver.results import write_bytes_atomic
+    write_bytes_atomic(_item_file(folder, o.index), pickle.dumps(o))
+
+
+def _load(folder: Path | None, items: Sequence, fingerprint) -> dict[int, Outcome]:
+    """Finished items of an earlier run with the same fingerprint (the folder is reset otherwise)."""
+    if folder is None:
+        return {}
+    from solver.results import write_json
+    folder.mkdir(parents=True, exist_ok=True)
+    fp = json.loads(json.dumps(fingerprint, default=str))
+    meta = folder / "meta.json"
+    try:
+        same = json.loads(meta.read_text()).get("fingerprint") == fp
+    except (OSError, ValueError, AttributeError):
+        same = False
+    if not same:
+        for f in folder.glob("item-*.pkl"):
+            f.unlink()
+        write_json(meta, {"fingerprint": fp})
+        return {}
+    done = {}
+    for f in sorted(folder.glob("item-*.pkl")):
+        try:
+            o = pickle.loads(f.read_bytes())
+        except Exception:          # noqa: BLE001  (a file cut by a crash: compute the item again)
+            continue
+        if (isinstance(o, Outcome) and 0 <= o.index < len(items)
+                and pickle.dumps(o.item) == pickle.dumps(items[o.index])):
+            o.resumed = True
+            done[o.index] = o
+    return done
+
+
+# ---------------------------------------------------------------------------------------
+# local processes
+
+_CHILD: dict = {}
+
+
+def _child_init(ids) -> None:
+    # Ctrl-C is the parent's to handle: it terminates the pool
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _CHILD["id"] = ids.get()
+    _CHILD["cache"] = {}
+
+
+def _child_call(task) -> Outcome:
+    fn, index, item, catch = task
+    return _compute(fn, index, item, _CHILD["cache"], catch, _CHILD["id"])
+
+
+def _bar(total, initial, progress, desc):
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, disable=not progress, desc=desc, unit="item", leave=False)
+
+
+def run_items(fn: Callable[[Any, dict], Any], items: Sequence, *, workers: int = 1,
+              resume_dir: Path | None = None, fingerprint=None, catch: tuple = (),
+              progress: bool = False, desc: str = "items", comm=None) -> Sweep | None:
+    """Compute ``fn(item, cache)`` for every item, in parallel (see the module docstring).
+
+    Args:
+        fn: a picklable function (module level, or a ``functools.partial`` of one).
+        items: the items (picklable).
+        workers: local processes when not under MPI (1: serial).
+        resume_dir: where finished items are kept between interrupted runs.
+        fingerprint: JSON-able identity of the sweep (the case's parameters).
+        catch: exception types recorded as an item's error instead of stopping the sweep.
+        progress: show a progress bar (on the root).
+        desc: the progress bar's label.
+        comm: the MPI communicator (default: :func:`world`'s).
+
+    Returns:
+        the :class:`Sweep` on the root; None on the other MPI ranks.
+    """
+    items = list(items)
+    catch = tuple(catch)
+    if comm is None:
+        comm = world()[0]
+    rank = comm.Get_rank() if comm is not None else 0
+    size = comm.Get_size() if comm is not None else 1
+    t0 = time.perf_counter()
+    done = _load(resume_dir, items, fingerprint) if rank == 0 else {}
+    pending = [i for i in range(len(items)) if i not in done]
+    if size > 1:
+        pending = comm.bcast(pending, root=0)
+        layout, nw = f"mpi ({size} ranks)", size
+        new = _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, len(done))
+        if rank != 0:
+            return None
+    else:
+        nw = max(1, min(workers, len(pending)))
+        bar = _bar(len(items), len(done), progress, desc)
+        try:
+            if nw > 1:
+                layout = f"processes ({nw} workers)"
+                new = _run_pool(fn, items, pending, nw, resume_dir, catch, bar)
+            else:
+                layout = "serial"
+                cache: dict = {}
+                new = []
+                for i in pending:
+                    o = _compute(fn, i, items[i], cache, catch, 0)
+                    _save(resume_dir, o)
+                    new.append(o)
+                    bar.update(1)
+        finally:
+            bar.close()
+    allout = {**done, **{o.index: o for o in new}}
+    outcomes = [allout[i] for i in range(len(items))]
+    return Sweep(outcomes, layout, nw, resumed=len(done), wall_time_s=time.perf_counter() - t0,
+                 failed=[o for o in outcomes if o.error is not None])
+
+
+def _run_pool(fn, items, pending, nw, resume_dir, catch, bar) -> list[Outcome]:
+    import multiprocessing as mp
+    ctx = mp.get_context("spawn")
+    ids = ctx.Queue()
+    for w in range(nw):
+        ids.put(w)
+    pool = ctx.Pool(nw, initializer=_child_init, initargs=(ids,))
+    new = []
+    try:
+        for o in pool.imap_unordered(_child_call, [(fn, i, items[i], catch) for i in pending]):
+            _save(resume_dir, o)
+            new.append(o)
+            bar.update(1)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+    return new
+
+
+def _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done) -> list[Outcome]:
+    """Round-robin over the ranks; results sent to rank 0 as they finish."""
+    from mpi4py import MPI
+    rank, size = comm.Get_rank(), comm.Get_size()
+    mine = pending[rank::size]
+    cache: dict = {}
+    if rank != 0:
+        reqs = []
+        for i in mine:
+            o = _compute(fn, i, items[i], cache, catch, rank)
+            _save(resume_dir, o)
+            reqs.append(comm.isend(o, dest=0, tag=_TAG))
+        MPI.Request.waitall(reqs)
+        return []
+    expected = len(pending) - len(mine)
+    received: list[Outcome] = []
+    ours: list[Outcome] = []
+    bar = _bar(len(items), n_done, progress, desc)
+
+    def receive(block: bool) -> None:
+        while len(received) < expected and (block or comm.iprobe(source=MPI.ANY_SOURCE, tag=_TAG)):
+            received.append(comm.recv(source=MPI.ANY_SOURCE, tag=_TAG))
+            bar.update(1)
+
+    try:
+        for i in mine:
+            o = _compute(fn, i, items[i], cache, catch, 0)
+            _save(resume_dir, o)
+            ours.append(o)
+            bar.update(1)
+            receive(block=False)
+        receive(block=True)
+    finally:
+        bar.close()
+    return ours + received

@@ -3,13 +3,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import fitted_order, run_case
 
 from solver.errors import SolveError
 from solver.rod import exact
@@ -21,11 +19,6 @@ ROOT = Path(__file__).resolve().parents[1]
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
 STRING = TH.with_(terms=("gravity", "stretching"))
 OUT_OF_PLANE = ["x1", "d1", "N1", "M0", "M2", "w0", "w2"]
-
-
-def fitted_order(h, err):
-    """Least-squares slope of log err against log h."""
-    return float(np.polyfit(np.log(h), np.log(err), 1)[0])
 
 
 @pytest.fixture(scope="module")
@@ -188,10 +181,7 @@ def test_no_solution_found_is_reported():
 
 
 def _cli(*args, tmp):
-    env = dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYVISTA_OFF_SCREEN="true",
-               PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "solver.case", *args, "--out", str(tmp)], cwd=ROOT,
-                          capture_output=True, text=True, env=env, timeout=600)
+    return run_case(*args, out=tmp, timeout=600)
 
 
 @pytest.mark.parametrize("args, msg", [(["--V", "0"], "--V"), (["--V", "-0.1"], "--V"),

@@ -2,27 +2,19 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import mpirun, run_case
 
 from solver.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _env():
-    return dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
-
-
 def _cli(*args, tmp, prefix=()):
-    return subprocess.run([*prefix, sys.executable, "-m", "solver.case", *args, "--out", str(tmp)], cwd=ROOT,
-                          capture_output=True, text=True, env=_env(), timeout=900)
+    return run_case(*args, out=tmp, prefix=prefix)
 
 
 @pytest.mark.slow
@@ -69,10 +61,10 @@ def test_onset_map_processes_and_mpi_agree(tmp_path):
     a = read_csv(tmp_path / "proc" / "onset_map.csv")
     assert sorted(a["worker"]) == [0, 1]
     assert np.all(np.abs(a["V_c_over_U_c"] - 1) < 0.05)
-    mpirun = shutil.which("mpirun")
-    if mpirun is None:
+    prefix = mpirun(2)
+    if prefix is None:
         pytest.skip("no mpirun")
-    p = _cli(*args, tmp=tmp_path / "mpi", prefix=(mpirun, "--allow-run-as-root", "-n", "2"))
+    p = _cli(*args, tmp=tmp_path / "mpi", prefix=prefix)
     assert p.returncode == 0, p.stderr
     s = json.loads((tmp_path / "mpi" / "summary.json").read_text())
     assert s["parallel"] == "mpi (2 ranks)"

@@ -3,11 +3,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
+import helpers
 import numpy as np
 import pytest
 
@@ -15,9 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_case(*args, timeout=120):
-    env = dict(os.environ, MPLBACKEND="Agg")
-    p = subprocess.run([sys.executable, "-m", "solver.case", *args, "--no-progress"], cwd=ROOT,
-                       capture_output=True, text=True, timeout=timeout, env=env)
+    p = helpers.run_case(*args, "--no-progress", timeout=timeout)
     return p.returncode, p.stdout, p.stderr
 
 

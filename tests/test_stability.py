@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import fitted_order, run_case
 
 from solver.errors import SolveError
 from solver.rod.model import Thread
@@ -28,10 +26,6 @@ from solver.rod.steady import Discretisation
 ROOT = Path(__file__).resolve().parents[1]
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
 U_C = 0.05254126219814521        # steady coiling at H = 0.8 (glued contact, P3, 80 cells)
-
-
-def fitted_order(h, err):
-    return float(np.polyfit(np.log(h), np.log(err), 1)[0])
 
 
 @pytest.fixture(scope="module")
@@ -166,9 +160,7 @@ def test_time_stepping_confirms_the_unstable_meander():
 # -- the case ------------------------------------------------------------------------------------------
 
 def _cli(*args, tmp):
-    env = dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "solver.case", *args, "--out", str(tmp)], cwd=ROOT,
-                          capture_output=True, text=True, env=env, timeout=600)
+    return run_case(*args, out=tmp, timeout=600)
 
 
 @pytest.mark.parametrize("args, msg", [(["--V-hi-over-Uc", "0.3"], "--V-hi-over-Uc"),

@@ -1,0 +1,298 @@
+"""Results folders: what --out may replace, the lock, leftovers of dead runs, permissions, signals.
+
+In-process tests of :mod:`solver.results` with a stand-in for a case's run (writing a few
+files), then subprocess runs of real cases: refusals (exit 2, one line, nothing touched),
+two concurrent runs into one folder, an unwritable folder, and SIGINT/SIGTERM/SIGKILL
+followed by a rerun that resumes to the same numbers and leaves no stale folders.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import ENV, ROOT, case_command, error_lines, run_case
+
+from solver.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
+
+
+def _write(folder: Path, case="steady_coiling", overwrite=False, files=("summary.json", "sub/profile.csv")):
+    with ResultsFolder(folder, case, overwrite=overwrite) as tmp:
+        for f in files:
+            (tmp / f).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / f).write_text("{}")
+    return folder
+
+
+def _leftovers(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith("."))
+
+
+# -- what may be replaced ------------------------------------------------------------------------------
+
+def test_same_case_folder_is_replaced_and_marked(tmp_path):
+    out = _write(tmp_path / "r")
+    m = json.loads((out / MARKER).read_text())
+    assert m == {"case": "steady_coiling", "files": ["sub/", "sub/profile.csv", "summary.json"]}
+    _write(out, files=("summary.json",))
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json"]
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("setup,needle", [
+    (lambda p: (p.mkdir(), (p / "thesis.tex").write_text("mine")), "not a results folder"),
+    (lambda p: p.write_text("a file"), "is a file"),
+    (lambda p: os.symlink(ROOT / "README.md", p), "is a link"),
+    (lambda p: _write(p, case="gm_orbit"), "results of case gm_orbit"),
+    (lambda p: (_write(p), (p / "notes.txt").write_text("mine")), "'notes.txt', which no run wrote"),
+    (lambda p: (p.mkdir(), _write(p / "inner", case="gm_sweep")), "not a results folder"),
+])
+def test_anything_else_is_refused_unless_overwrite(tmp_path, setup, needle):
+    out = tmp_path / "r"
+    setup(out)
+    before = sorted(str(q) for q in tmp_path.rglob("*"))
+    with pytest.raises(OutputError, match=needle) as e:
+        check_destination(out, "steady_coiling")
+    assert "--overwrite" in str(e.value) and "--out" in str(e.value)
+    with pytest.raises(OutputError):
+        _write(out)
+    assert sorted(str(q) for q in tmp_path.rglob("*")) == before        # nothing touched
+    _write(out, overwrite=True)
+    assert read_marker_case(out) == "steady_coiling"
+    assert (ROOT / "README.md").is_file()                                  # a link is replaced, not followed
+    assert _leftovers(tmp_path) == []
+
+
+def read_marker_case(folder):
+    return json.loads((folder / MARKER).read_text())["case"]
+
+
+def test_empty_folder_is_used(tmp_path):
+    (tmp_path / "r").mkdir()
+    _write(tmp_path / "r")
+    assert read_marker_case(tmp_path / "r") == "steady_coiling"
+
+
+@pytest.mark.parametrize("given", ["", " ", ".", "..", "../..", "/", "{root}", "{root}/solver", "{home}"])
+def test_protected_folders_are_refused_even_with_overwrite(tmp_path, monkeypatch, given):
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    given = given.format(root=ROOT, home=Path.home())
+    for overwrite in (False, True):
+        with pytest.raises(OutputError, match="--out"):
+            check_destination(given, "steady_coiling", overwrite)
+    assert work.is_dir()
+
+
+def test_a_failed_run_leaves_the_old_folder_and_nothing_else(tmp_path):
+    out = _write(tmp_path / "r")
+    with pytest.raises(RuntimeError):
+        with ResultsFolder(out, "steady_coiling") as tmp:
+            (tmp / "half.csv").write_text("x")
+            raise RuntimeError("solve failed")
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "sub", "summary.json"]
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
+def test_files_and_folders_honour_the_umask(tmp_path, mask):
+    from solver.results import write_csv, write_json
+    old = os.umask(mask)
+    try:
+        with ResultsFolder(tmp_path / "r", "steady_coiling") as tmp:
+            write_json(tmp / "summary.json", {"a": 1})
+            write_csv(tmp / "t.csv", ["x"], [[1.0]])
+            (tmp / "sub").mkdir()
+    finally:
+        os.umask(old)
+    mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
+    out = tmp_path / "r"
+    assert mode(out) == 0o777 & ~mask and mode(out / "sub") == 0o777 & ~mask
+    for f in ("summary.json", "t.csv", MARKER):
+        assert mode(out / f) == 0o666 & ~mask, f
+
+
+# -- lock and leftovers --------------------------------------------------------------------------------
+
+def test_a_second_run_into_the_same_folder_is_refused_with_the_pid(tmp_path):
+    out = tmp_path / "r"
+    with ResultsFolder(out, "uc_curve", resumable=True) as tmp:
+        (tmp / "a").write_text("1")
+        with pytest.raises(OutputError, match=f"in use by another run \\(PID {os.getpid()}\\)"):
+            with ResultsFolder(out, "uc_curve", resumable=True):
+                pass
+        assert (tmp / "a").exists()
+    assert (out / "a").exists() and _leftovers(tmp_path) == []
+
+
+def test_stale_partial_folders_of_dead_processes_are_removed(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    live = str(os.getpid())
+    for name in (f".r.partial-{dead}-abc", f".r.old-{dead}-xyz", f".r.partial-{live}-def", ".r.partial-nopid",
+                 f".other.partial-{dead}-q"):
+        (tmp_path / name).mkdir()
+    removed = remove_stale(tmp_path / "r")
+    assert sorted(p.name for p in removed) == [f".r.old-{dead}-xyz", f".r.partial-{dead}-abc"]
+    _write(tmp_path / "r")
+    assert _leftovers(tmp_path) == sorted([f".r.partial-{live}-def", ".r.partial-nopid", f".other.partial-{dead}-q"])
+
+
+def test_an_unwritable_place_is_one_line(tmp_path, monkeypatch):
+    import tempfile
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(tempfile, "mkdtemp", denied)
+    with pytest.raises(OutputError, match="--out .*cannot write there \\(Permission denied\\)"):
+        _write(tmp_path / "r")
+    assert _leftovers(tmp_path) == []
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError, match="is a file, not a folder"):
+        with ResultsFolder(tmp_path / "file" / "r", "steady_coiling"):
+            pass
+
+
+# -- the command line ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("what", ["foreign", "file", "dot", "dotdot", "empty", "other_case"])
+def test_cli_refuses_without_touching_anything(tmp_path, what):
+    work = tmp_path / "w"
+    work.mkdir()
+    (work / "keep.txt").write_text("mine")
+    target = {"foreign": "thesis", "file": "keep.txt", "dot": ".", "dotdot": "..", "empty": "",
+              "other_case": "res"}[what]
+    if what == "foreign":
+        (work / "thesis").mkdir()
+        (work / "thesis" / "thesis.tex").write_text("mine")
+    if what == "other_case":
+        _write(work / "res", case="uc_curve")
+    before = sorted((str(q), q.stat().st_mtime_ns) for q in tmp_path.rglob("*"))
+    p = run_case("gm_orbit", "--no-plots", out=target, cwd=work, timeout=120)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and "--out" in lines[0] and "Traceback" not in p.stderr
+    assert sorted((str(q), q.stat().st_mtime_ns) for q in tmp_path.rglob("*")) == before
+
+
+def test_cli_overwrite_replaces_a_foreign_folder(tmp_path):
+    (tmp_path / "thesis").mkdir()
+    (tmp_path / "thesis" / "thesis.tex").write_text("mine")
+    p = run_case("gm_orbit", "--no-plots", "--overwrite", out=tmp_path / "thesis", timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert not (tmp_path / "thesis" / "thesis.tex").exists() and (tmp_path / "thesis" / "summary.json").exists()
+    p = run_case("gm_orbit", "--no-plots", out=tmp_path / "thesis", timeout=120)   # now ours: replaced
+    assert p.returncode == 0, p.stderr
+    assert _leftovers(tmp_path) == []
+
+
+def _nobody():
+    """preexec_fn dropping root to nobody (root ignores permissions), or None."""
+    if os.geteuid() != 0:
+        return None
+
+    def drop():
+        os.setgid(65534)
+        os.setuid(65534)
+    return drop
+
+
+def test_cli_unwritable_folder_is_one_line(tmp_path):
+    import tempfile
+    base = Path(tempfile.mkdtemp(prefix="threads-ro-"))
+    try:
+        base.chmod(0o755)
+        ro = base / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        p = run_case("steady_coiling", out=ro / "res", timeout=120, preexec_fn=_nobody())
+        assert p.returncode == 2, p.stderr
+        lines = error_lines(p.stderr)
+        assert len(lines) == 1 and "cannot write there" in lines[0] and "Traceback" not in p.stderr
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o755)
+        import shutil
+        shutil.rmtree(base)
+
+
+def _popen(args, out, cwd):
+    return subprocess.Popen(case_command(*args, "--out", out), cwd=cwd, env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(cond, timeout=120.0, what="condition"):
+    t0 = time.time()
+    while not cond():
+        if time.time() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+UC = ["uc_curve", "--cells", "20", "--points", "240", "--H-max", "1.6", "--no-plots", "--no-progress"]
+
+
+def _resume_rows(folder: Path) -> int:
+    try:
+        return len(json.loads((folder / "meta.json").read_text())["rows"])
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+@pytest.mark.slow
+def test_two_concurrent_runs_into_one_folder(tmp_path):
+    first = _popen(UC, "uc", tmp_path)
+    try:
+        _wait_for(lambda: _resume_rows(tmp_path / ".uc.resume") >= 2, what="the first run to start its sweep")
+        p = run_case(*UC, out="uc", cwd=tmp_path, timeout=120)
+        assert p.returncode == 2
+        lines = error_lines(p.stderr)
+        assert len(lines) == 1 and f"in use by another run (PID {first.pid})" in lines[0], p.stderr
+        assert first.poll() is None                     # the first run goes on undisturbed
+        _, err = first.communicate(timeout=300)
+        assert first.returncode == 0, err
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert len(read_csv(tmp_path / "uc" / "uc_curve.csv")["H"]) == 240
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_interrupted_runs_resume_to_the_same_numbers_and_leave_nothing(tmp_path):
+    ref = run_case(*UC, out=tmp_path / "ref", timeout=300)
+    assert ref.returncode == 0, ref.stderr
+    want = read_csv(tmp_path / "ref" / "uc_curve.csv")
+    for sig, rc in ((signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -signal.SIGKILL)):
+        work = tmp_path / sig.name
+        work.mkdir()
+        p = _popen(UC, "uc", work)
+        try:
+            _wait_for(lambda w=work: _resume_rows(w / ".uc.resume") >= 30, what="30 points")
+            p.send_signal(sig)
+            _, err = p.communicate(timeout=120)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        assert p.returncode == rc, err
+        assert not (work / "uc").exists()
+        if sig != signal.SIGKILL:
+            assert "Traceback" not in err and len(error_lines(err)) == 1, err
+            assert _leftovers(work) == [".uc.resume"]         # only what the rerun needs
+        again = run_case(*UC, out="uc", cwd=work, timeout=300)
+        assert again.returncode == 0, again.stderr
+        got = read_csv(work / "uc" / "uc_curve.csv")
+        # the rerun continues from the saved state: the same branch to Newton's accuracy
+        for c in ("H", "Omega_c", "R_c", "U_c", "L"):
+            np.testing.assert_allclose(got[c], want[c], rtol=1e-9, atol=0, err_msg=f"{sig.name}: {c}")
+        assert _leftovers(work) == [], sig.name

@@ -39,6 +39,8 @@ from pathlib import Path
 from typing import Any
 
 _TAG = 7301
+#: ``run_items(comm=WORLD)``: the communicator of :func:`world` (``comm=None``: no MPI).
+WORLD = object()
 _LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
 _WORLD: tuple | None = None
 
@@ -182,7 +184,7 @@ def _bar(total, initial, progress, desc):
 
 def run_items(fn: Callable[[Any, dict], Any], items: Sequence, *, workers: int = 1,
               resume_dir: Path | None = None, fingerprint=None, catch: tuple = (),
-              progress: bool = False, desc: str = "items", comm=None) -> Sweep | None:
+              progress: bool = False, desc: str = "items", comm=WORLD) -> Sweep | None:
     """Compute ``fn(item, cache)`` for every item, in parallel (see the module docstring).
 
     Args:
@@ -194,14 +196,14 @@ def run_items(fn: Callable[[Any, dict], Any], items: Sequence, *, workers: int =
         catch: exception types recorded as an item's error instead of stopping the sweep.
         progress: show a progress bar (on the root).
         desc: the progress bar's label.
-        comm: the MPI communicator (default: :func:`world`'s).
+        comm: the MPI communicator (default: :func:`world`'s; None: this process only).
 
     Returns:
         the :class:`Sweep` on the root; None on the other MPI ranks.
     """
     items = list(items)
     catch = tuple(catch)
-    if comm is None:
+    if comm is WORLD:
         comm = world()[0]
     rank = comm.Get_rank() if comm is not None else 0
     size = comm.Get_size() if comm is not None else 1

@@ -1,0 +1,174 @@
+"""The parallel sweep utility (solver.parallel) and onset_map under mpirun.
+
+Serial and process runs of :func:`solver.parallel.run_items` in-process; an MPI job with
+more ranks than items; per-item resume after an interruption; onset_map with
+``mpirun -n 3`` and 1 or 2 heights (the case that hung with a rank that had no work).
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+from helpers import ENV, mpirun, run_case
+
+from solver import parallel
+from solver.errors import SolveError
+from solver.results import read_csv
+
+
+def square(item, cache, offset=0.0):
+    """A sweep worker: item^2 + offset; counts its calls in the process's cache; fails on 13."""
+    cache["calls"] = cache.get("calls", 0) + 1
+    if item == 13:
+        raise SolveError("thirteen does not converge")
+    return {"value": item * item + offset, "calls_here": cache["calls"]}
+
+
+def stop_at(item, cache, at):
+    if item == at:
+        raise KeyboardInterrupt
+    return square(item, cache)
+
+
+def test_serial_run_keeps_order_cache_and_errors():
+    sw = parallel.run_items(functools.partial(square, offset=0.5), [3, 13, 1, 2], catch=(SolveError,))
+    assert sw.layout == "serial" and sw.workers == 1
+    assert [o.index for o in sw.outcomes] == [0, 1, 2, 3]
+    assert [o.result["value"] if o.result else None for o in sw.outcomes] == [9.5, None, 1.5, 4.5]
+    assert [o.result["calls_here"] for o in sw.outcomes if o.result] == [1, 3, 4]     # one cache for all
+    assert [o.error for o in sw.failed] == ["thirteen does not converge"]
+    with pytest.raises(SolveError):
+        parallel.run_items(square, [13])               # not in catch: the sweep stops
+
+
+def test_processes_compute_the_same_and_name_their_worker():
+    items = list(range(7))
+    serial = parallel.run_items(square, items)
+    sw = parallel.run_items(square, items, workers=3)
+    assert sw.layout == "processes (3 workers)"
+    assert [o.result["value"] for o in sw.outcomes] == [o.result["value"] for o in serial.outcomes]
+    assert {o.worker for o in sw.outcomes} <= {0, 1, 2}
+    # each process reused its cache: the calls it counted add up to the items
+    last = {}
+    for o in sw.outcomes:
+        last[o.worker] = max(last.get(o.worker, 0), o.result["calls_here"])
+    assert sum(last.values()) == len(items)
+    assert parallel.run_items(square, [2], workers=4).layout == "serial"   # one item: no pool
+
+
+def test_an_interrupted_sweep_resumes_per_item(tmp_path):
+    items = [0.5, 1.5, 2.5, 3.5]
+    fp = {"params": {"a": 1}}
+    with pytest.raises(KeyboardInterrupt):
+        parallel.run_items(functools.partial(stop_at, at=2.5), items, resume_dir=tmp_path, fingerprint=fp)
+    assert sorted(p.name for p in tmp_path.glob("item-*.pkl")) == ["item-000000.pkl", "item-000001.pkl"]
+    (tmp_path / "item-000001.pkl").write_bytes(b"cut by a crash")     # a damaged file is computed again
+    sw = parallel.run_items(square, items, resume_dir=tmp_path, fingerprint=fp)
+    assert sw.resumed == 1 and [o.resumed for o in sw.outcomes] == [True, False, False, False]
+    assert [o.result["value"] for o in sw.outcomes] == [x * x for x in items]
+    # other parameters: nothing is reused
+    sw = parallel.run_items(square, items, resume_dir=tmp_path, fingerprint={"params": {"a": 2}})
+    assert sw.resumed == 0
+    # other items at the same positions: not reused either
+    sw = parallel.run_items(square, [9.0, 1.5], resume_dir=tmp_path, fingerprint={"params": {"a": 2}})
+    assert sw.resumed == 1 and sw.outcomes[0].result["value"] == 81.0
+
+
+MPI_SCRIPT = textwrap.dedent('''
+    import json, sys
+    from solver import parallel
+
+    def work(item, cache):
+        cache["n"] = cache.get("n", 0) + 1
+        return item * 10
+
+    comm, rank, size = parallel.world()
+    report = {"size": size}
+    for n in (1, 2, 0):
+        sw = parallel.run_items(work, list(range(n)), resume_dir=None)
+        if rank == 0:
+            report[str(n)] = [[o.index, o.result, o.worker] for o in sw.outcomes] + [sw.layout]
+        else:
+            assert sw is None
+    # resume under MPI: item 0 saved by an earlier run, only items 1..4 computed now
+    folder = sys.argv[1]
+    if rank == 0:
+        parallel.run_items(work, [0], resume_dir=__import__("pathlib").Path(folder), fingerprint="f", comm=None)
+    comm.Barrier()
+    sw = parallel.run_items(work, list(range(5)), resume_dir=__import__("pathlib").Path(folder), fingerprint="f")
+    if rank == 0:
+        report["resumed"] = sw.resumed
+        report["values"] = [o.result for o in sw.outcomes]
+        print("REPORT " + json.dumps(report))
+''')
+
+
+def test_mpi_with_more_ranks_than_items(tmp_path):
+    prefix = mpirun(3)
+    if prefix is None:
+        pytest.skip("no mpirun")
+    import subprocess
+    import sys
+    script = tmp_path / "sweep.py"
+    script.write_text(MPI_SCRIPT)
+    p = subprocess.run([*prefix, sys.executable, str(script), str(tmp_path / "resume")], env=ENV,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    reports = [ln for ln in p.stdout.splitlines() if ln.startswith("REPORT ")]
+    assert len(reports) == 1                            # rank 0 only
+    r = json.loads(reports[0][7:])
+    assert r["size"] == 3
+    assert r["1"] == [[0, 0, 0], "mpi (3 ranks)"]
+    assert r["2"] == [[0, 0, 0], [1, 10, 1], "mpi (3 ranks)"]   # round-robin: item 1 on rank 1
+    assert r["0"] == ["mpi (3 ranks)"]
+    assert r["resumed"] == 1 and r["values"] == [0, 10, 20, 30, 40]
+
+
+OM = ["onset_map", "--H-min", "0.6", "--H-max", "1.0", "--cells", "20", "--scan-points", "6", "--no-plots",
+      "--no-progress"]
+
+
+@pytest.mark.slow
+def test_onset_map_mpi_3_ranks_with_1_and_2_heights(tmp_path):
+    prefix = mpirun(3)
+    if prefix is None:
+        pytest.skip("no mpirun")
+    serial = run_case(*OM, "--points", "2", out=tmp_path / "serial", timeout=600)
+    assert serial.returncode == 0, serial.stderr
+    want = read_csv(tmp_path / "serial" / "onset_map.csv")
+    for n in (1, 2):
+        out = tmp_path / f"mpi{n}"
+        p = run_case(*OM, "--points", str(n), out=out, prefix=prefix, timeout=600)
+        assert p.returncode == 0, p.stderr
+        results = [ln for ln in p.stdout.splitlines() if ln.startswith("results:")]
+        assert len(results) == 1 and results[0].startswith(f"results: {out} "), p.stdout
+        assert sum(ln.startswith("onset map:") for ln in p.stdout.splitlines()) == 1
+        s = json.loads((out / "summary.json").read_text())
+        assert s["parallel"] == "mpi (3 ranks)" and s["converged"]
+        got = read_csv(out / "onset_map.csv")
+        assert len(got["H"]) == n
+        k = [0] if n == 1 else [0, 1]
+        # the same heights as the serial run (H_min, and H_max for 2 points): the same V_c
+        np.testing.assert_allclose(got["H"], want["H"][k] if n == 2 else [0.6], rtol=0)
+        if n == 2:
+            np.testing.assert_allclose(got["V_c"], want["V_c"], rtol=1e-7)
+            assert sorted(got["worker"]) == [0, 1]
+        else:
+            assert math.isclose(got["V_c"][0], want["V_c"][0], rel_tol=1e-7)
+        assert sorted(q.name for q in tmp_path.iterdir() if q.name.startswith(".")) == []
+
+
+def test_onset_map_workers_under_mpirun_is_an_error(tmp_path):
+    prefix = mpirun(2)
+    if prefix is None:
+        pytest.skip("no mpirun")
+    p = run_case("onset_map", "--workers", "2", out=tmp_path / "r", prefix=prefix, timeout=120)
+    assert p.returncode == 2
+    # mpirun adds its own banner about the exit status; ours is one line, from rank 0 only
+    lines = [ln for ln in p.stderr.splitlines() if ln.startswith("solver.case")]
+    assert len(lines) == 1 and "--workers" in lines[0] and "mpirun" in lines[0], p.stderr
+    assert not (tmp_path / "r").exists()

@@ -251,6 +251,13 @@ def main(argv: list[str] | None = None) -> int:
         print(_list_cases())
         return 0
     comm, rank, size = parallel.world()
+    try:
+        return _run(argv, rank, size, comm)
+    finally:
+        parallel.gentle_barrier(comm)
+
+
+def _run(argv: list[str], rank: int, size: int, comm) -> int:
     name, rest = argv[0], argv[1:]
     prog = f"solver.case {name}"
 
@@ -286,8 +293,10 @@ def main(argv: list[str] | None = None) -> int:
             if works:
                 ctx = registry.RunContext(out=tmp, petsc_options=petsc, progress=not ns.no_progress and rank == 0,
                                           resume_dir=folder.resume_dir)
-                quiet = open(os.devnull, "w") if rank != 0 else None
-                with contextlib.redirect_stdout(quiet) if quiet else contextlib.nullcontext():
+                with contextlib.ExitStack() as stack:
+                    if rank != 0:
+                        # the other ranks of a parallel case work silently: rank 0 reports
+                        stack.enter_context(contextlib.redirect_stdout(stack.enter_context(open(os.devnull, "w"))))
                     spec.run(prm, ctx)
     except (ParameterError, SolveError) as e:
         if isinstance(e, OutputError) and e.quiet:

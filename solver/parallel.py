@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 _TAG = 7301
+_POLL_S = 0.02
 #: ``run_items(comm=WORLD)``: the communicator of :func:`world` (``comm=None``: no MPI).
 WORLD = object()
 _LAUNCHER_VARS = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
@@ -68,6 +69,20 @@ def world() -> tuple[Any, int, int]:
             pass
     _WORLD = (comm if comm.Get_size() > 1 else None, comm.Get_rank(), comm.Get_size())
     return _WORLD
+
+
+def gentle_barrier(comm) -> None:
+    """Wait for every rank of ``comm`` without spinning (MPI's own barrier busy-waits).
+
+    Ranks that finish early (no work, or not the root) wait here, sleeping, until the root
+    has written the results; on an oversubscribed machine a spinning rank would slow the
+    others down.
+    """
+    if comm is None or comm.Get_size() == 1:
+        return
+    req = comm.Ibarrier()
+    while not req.Test():
+        time.sleep(_POLL_S)
 
 
 @dataclass
@@ -274,7 +289,9 @@ def _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done
             o = _compute(fn, i, items[i], cache, catch, rank)
             _save(resume_dir, o)
             reqs.append(comm.isend(o, dest=0, tag=_TAG))
-        MPI.Request.waitall(reqs)
+        # rank 0 receives between its own items: wait without spinning a core meanwhile
+        while not MPI.Request.Testall(reqs):
+            time.sleep(_POLL_S)
         return []
     expected = len(pending) - len(mine)
     received: list[Outcome] = []
@@ -282,9 +299,14 @@ def _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done
     bar = _bar(len(items), n_done, progress, desc)
 
     def receive(block: bool) -> None:
-        while len(received) < expected and (block or comm.iprobe(source=MPI.ANY_SOURCE, tag=_TAG)):
-            received.append(comm.recv(source=MPI.ANY_SOURCE, tag=_TAG))
-            bar.update(1)
+        while len(received) < expected:
+            if comm.iprobe(source=MPI.ANY_SOURCE, tag=_TAG):
+                received.append(comm.recv(source=MPI.ANY_SOURCE, tag=_TAG))
+                bar.update(1)
+            elif block:
+                time.sleep(_POLL_S)     # a blocking recv would spin a core the other ranks need
+            else:
+                return
 
     try:
         for i in mine:

@@ -1,19 +1,12 @@
 """The command line: case list, help, bad input (exit 2, one line, no results), smoke runs."""
 import json
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "SETUPTOOLS_USE_DISTUTILS": "stdlib", "MPLBACKEND": "Agg", "PYVISTA_OFF_SCREEN": "true"}
+from helpers import error_lines, run_case
 
 
 def run(*args, timeout=300):
-    p = subprocess.run([sys.executable, "-m", "solver.case", *args], cwd=ROOT, env=ENV,
-                       capture_output=True, text=True, timeout=timeout)
+    p = run_case(*args, timeout=timeout)
     return p.returncode, p.stdout, p.stderr
 
 
@@ -31,13 +24,15 @@ BAD = [
     (["steady_coiling", "--H", "0"], "--H"), (["steady_coiling", "--H", "-1"], "--H"),
     (["steady_coiling", "--H", "abc"], "--H"), (["steady_coiling", "--Q", "0"], "--Q"),
     (["steady_coiling", "--a0", "-0.1"], "--a0"), (["steady_coiling", "--nu", "0"], "--nu"),
-    (["steady_coiling", "--nu", "1e-2"], None), (["steady_coiling", "--H", "nan"], "--H"),
+    pytest.param(["steady_coiling", "--nu", "1e-2"], None, marks=pytest.mark.slow),   # a full solve
+    (["steady_coiling", "--H", "nan"], "--H"),
     (["steady_coiling", "--contact", "sticky"], "--contact"),
     (["steady_coiling", "--no-such-parameter", "3"], "--no-such-parameter"),
     (["no_such_case"], "no_such_case"),
     (["steady_coiling", "--H-si", "0.02"], "--nu"),
     (["uc_curve", "--H-min", "1.0", "--H-max", "0.5"], "--H-max"),
-    (["steady_coiling", "--H", "0.1", "--no-plots"], "H=0.1"),  # below the onset of coiling: no solution
+    pytest.param(["steady_coiling", "--H", "0.1", "--no-plots"], "H=0.1",    # below the onset of coiling:
+                 marks=pytest.mark.slow),                                    # the homotopy gives up
 ]
 
 
@@ -51,13 +46,14 @@ def test_bad_input_one_line_exit_2_no_results(tmp_path, args, needle):
         return
     assert rc == 2, (rc, stderr)
     assert "Traceback" not in stderr
-    lines = [ln for ln in stderr.strip().splitlines() if "WARN" not in ln]
+    lines = error_lines(stderr)
     assert len(lines) == 1, stderr
     assert needle in lines[0]
     assert not out.exists()
     assert not list(tmp_path.glob(".res.partial-*"))
 
 
+@pytest.mark.slow
 def test_steady_coiling_smoke(tmp_path):
     out = tmp_path / "sc"
     rc, stdout, stderr = run("steady_coiling", "--out", str(out), "-snes_monitor")

@@ -64,12 +64,12 @@ def _check(p: DraggedSweepParams) -> None:
 def cost(p: DraggedSweepParams) -> float:
     """Rough run time [s] at 80 P3 cells.
 
-    About 0.1 s per branch point, 2 s per profile, and 1.5 s per unit of simulated time in each meander run.
+    About 0.1 s per branch point, 0.3 s per profile, and 0.5 s per unit of simulated time in each meander run.
     """
     scale = p.cells * p.degree / 240
     branch = 0.1 * math.log(p.V_max_over_Uc / p.V_min_over_Uc) / p.ds_max
-    meanders = len(p.meanders_at) * 1.5 * p.meander_time
-    return 5.0 + scale * (branch + 2.0 * len(p.profiles_at) + meanders)
+    meanders = len(p.meanders_at) * 0.5 * p.meander_time
+    return 5.0 + scale * (branch + 0.3 * len(p.profiles_at) + meanders)
 
 
 def _row(r, U_c):

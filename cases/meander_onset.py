@@ -57,9 +57,9 @@ class MeanderOnsetParams(OnsetSearchParams, ThreadParams, DiscParams):
 
 
 def cost(p: MeanderOnsetParams) -> float:
-    """Rough run time [s]: about 0.5 s per steady+eigen solve at 80 P3 cells (about 35), 25 s for the time check."""
+    """Rough run time [s]: about 0.4 s per steady+eigen solve at 80 P3 cells (about 15), 18 s for the time check."""
     scale = p.cells * p.degree / 240
-    return 5.0 + scale * (0.5 * (p.scan_points + 25) * p.nev / 30 + (25.0 if p.time_check else 0.0))
+    return 3.0 + scale * (0.4 * (p.scan_points + 5) * p.nev / 30 + (18.0 if p.time_check else 0.0))
 
 
 def compute_onset(th, disc, petsc_options, p, U_c: float, stab=None, progress=None, Omega_c: float | None = None):

@@ -51,6 +51,7 @@ class OnsetMapParams(OnsetSearchParams, ThreadParams, DiscParams):
     """Parameters of the onset map (no --H, --H-si: the range --H-min..--H-max is swept)."""
 
     unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
+    unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
 
     cells: int = param(40, "number of cells on the arc length", range=Range(2, 1e6, False, False))
     H_min: float = param(0.5, "first fall height", LEN, range=H_RANGE)

@@ -37,6 +37,7 @@ class UcCurveParams(ThreadParams, DiscParams):
     """Parameters of the U_c(H) sweep (no --H, --H-si: the range --H-min..--H-max is swept)."""
 
     unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
+    unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
 
     H_min: float = param(0.5, "first fall height", "(nu^2/g)^(1/3)", range=POSITIVE)
     H_max: float = param(1.4, "last fall height", "(nu^2/g)^(1/3)", range=POSITIVE)
@@ -56,9 +57,9 @@ def _check(p: UcCurveParams) -> None:
 
 
 def cost(p: UcCurveParams) -> float:
-    """Rough run time [s]: build and first solve, then about 0.1 s per point at 80 P3 cells."""
-    per_point = (0.25 if (p.inertia or p.arclength) else 0.1) * p.cells * p.degree / 240
-    return 5.0 + per_point * p.points
+    """Rough run time [s]: build and first solve, then about 0.06 s per point at 80 P3 cells (0.2 s by arclength)."""
+    per_point = (0.2 if (p.inertia or p.arclength) else 0.06) * p.cells * p.degree / 240
+    return 3.0 + per_point * p.points
 
 
 def _row(H, r, U0):

@@ -161,6 +161,10 @@ def build_parser(spec: registry.CaseSpec) -> argparse.ArgumentParser:
 
 
 def _unknown(spec, argv: list[str], tok: str) -> ParameterError:
+    flag = tok.split("=", 1)[0]
+    if flag in [P.flag(n) for n in P.unused(spec.params)]:
+        why = getattr(spec.params, "unused_why", "")
+        return ParameterError(f"{flag} is not a parameter of {spec.name}" + (f": {why}" if why else ""))
     if tok.startswith("-"):
         valid = ", ".join(P.flag(f.name) for f in P.spec(spec.params))
         return ParameterError(f"unknown parameter {tok} for case {spec.name} (valid: {valid}, --out, --overwrite)")

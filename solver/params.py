@@ -18,7 +18,8 @@ code, a field counts as given when its value differs from the default.
 
 Fields a subclass inherits but does not use (a sweep over H does not use the thread's
 ``H``) are listed in the class attribute ``unused_fields``: they get no flag, are not
-validated and are not recorded in ``params.json``.
+validated and are not recorded in ``params.json``; the class attribute ``unused_why``
+says why, in the error a user gets for giving one.
 """
 from __future__ import annotations
 

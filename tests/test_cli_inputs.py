@@ -107,8 +107,8 @@ def _contradictions():
                 (c, ["--rho", "900"], ["--rho", "--gamma-si"]),
                 (c, ["--g", "9.8"], ["--g", "--nu"])]
         if "H" not in names:
-            out.append((c, ["--H", "5"], ["unknown parameter --H"]))
-            out.append((c, ["--H-si", "0.02"], ["unknown parameter --H-si"]))
+            out.append((c, ["--H", "5"], ["--H", "--H-min", "--H-max"]))
+            out.append((c, ["--H-si", "0.02"], ["--H-si", "--H-min"]))
         if "V_si" in names:
             out.append((c, ["--nu", "1e-2", "--V", "1.2", "--V-si", "0.05"], ["--V", "--V-si"]))
     for c in ("gm_orbit", "gm_sweep", "gm_bifurcation"):

@@ -172,3 +172,38 @@ def test_onset_map_workers_under_mpirun_is_an_error(tmp_path):
     lines = [ln for ln in p.stderr.splitlines() if ln.startswith("solver.case")]
     assert len(lines) == 1 and "--workers" in lines[0] and "mpirun" in lines[0], p.stderr
     assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_onset_map_killed_then_resumed_gives_the_same_map(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    from helpers import case_command
+    args = [*OM, "--points", "3"]
+    fresh = run_case(*args, out=tmp_path / "fresh", timeout=600)
+    assert fresh.returncode == 0, fresh.stderr
+    work = tmp_path / "w"
+    work.mkdir()
+    p = subprocess.Popen(case_command(*args, "--out", "m"), cwd=work, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while not list((work / ".m.resume").glob("item-*.pkl")):
+            assert time.time() - t0 < 300 and p.poll() is None, "no height finished"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    again = run_case(*args, out="m", cwd=work, timeout=600)
+    assert again.returncode == 0, again.stderr
+    s = json.loads((work / "m" / "summary.json").read_text())
+    assert 1 <= s["resumed_heights"] < 3
+    a, b = read_csv(tmp_path / "fresh" / "onset_map.csv"), read_csv(work / "m" / "onset_map.csv")
+    for c in ("H", "U_c", "V_c", "omega_c"):
+        np.testing.assert_allclose(b[c], a[c], rtol=1e-9, err_msg=c)
+    assert sorted(q.name for q in work.iterdir()) == ["m"]          # no partial, resume or lock left

@@ -234,6 +234,30 @@ def estimate_warning(spec: registry.CaseSpec, prm, ranks: int = 1) -> str | None
             f"(check the sizes you gave); Ctrl-C stops it{again}")
 
 
+_OWN_LOGGERS = ("solver", "cases", "meshes", "postprocess")
+
+
+def _own_or_warning(record: logging.LogRecord) -> bool:
+    return record.levelno >= logging.WARNING or record.name.split(".")[0] in _OWN_LOGGERS
+
+
+def _configure_logging(verbose: bool) -> None:
+    """The project's own messages, and warnings of any library, on stderr.
+
+    cffi lowers the root logger's threshold while the form compiler builds a form, and
+    setuptools then logs every compiler command (``gcc ...``) through the root logger at
+    INFO: the root handler lets through only warnings and the project's own records.
+    """
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.addFilter(_own_or_warning)
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING)
+    for pkg in _OWN_LOGGERS:
+        logging.getLogger(pkg).setLevel(logging.DEBUG if verbose else logging.INFO)
+
+
 def _terminate(signum, frame):
     raise Terminated()
 
@@ -241,9 +265,8 @@ def _terminate(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     """Run one case from the command line; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    # cffi/setuptools print their build commands (gcc lines) when the form compiler builds
-    # a new form, unless setuptools uses the standard library's distutils; setuptools is
-    # first imported by the JIT, after this
+    # setuptools' own distutils logs the compiler commands of a form build: child processes
+    # (--workers) use the standard library's, which does not (read at interpreter start-up)
     os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
     registry.discover()
     if not argv or argv[0] in ("--list", "-l"):
@@ -280,7 +303,7 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
     except ParameterError as e:
         error(str(e))
         return 2
-    logging.basicConfig(level=logging.DEBUG if ns.verbose else logging.INFO, format="%(message)s")
+    _configure_logging(ns.verbose)
     if rank == 0:
         warn = estimate_warning(spec, prm, size)
         if warn:

@@ -123,3 +123,20 @@ def test_uc_curve_smoke_and_resume(tmp_path, monkeypatch):
     np.testing.assert_allclose(d["H"], np.linspace(0.5, 1.4, 5))
     assert s["points"] == 5 and np.all(np.diff(d["U_c"]) > 0)
     assert np.all(d["U_c"] < d["free_fall_speed"])
+
+
+@pytest.mark.slow
+def test_a_cold_form_compilation_prints_no_build_lines(tmp_path):
+    """The first run of a form compiles it (cffi/setuptools): no gcc or build_ext lines reach the user."""
+    import subprocess
+
+    from helpers import ENV, ROOT, case_command
+    env = {k: v for k, v in ENV.items() if k != "SETUPTOOLS_USE_DISTUTILS"}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")          # an empty JIT cache
+    p = subprocess.run(case_command("steady_coiling", "--cells", "10", "--no-plots", "--no-compare-contact",
+                                    "--out", tmp_path / "r"), cwd=ROOT, env=env, capture_output=True, text=True,
+                       timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert any((tmp_path / "cache").rglob("*.so"))               # it did compile
+    for noise in ("gcc", "build_ext", "building '"):
+        assert noise not in p.stdout + p.stderr

@@ -99,7 +99,7 @@ def test_uc_curve_smoke_and_resume(tmp_path, monkeypatch):
 
     registry.discover()
     spec = registry.get("uc_curve")
-    prm, ns, _ = parse_case_args(spec, ["--points", "5", "--no-plots", "--cells", "40"])
+    prm, ns, _ = parse_case_args(spec, ["--points", "5", "--no-plots", "--cells", "40", "--out", str(tmp_path / "uc")])
     resume = tmp_path / ".uc.resume"
     real = cont.natural_step
     calls = {"n": 0}

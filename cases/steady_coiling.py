@@ -23,7 +23,7 @@ from postprocess import plot_folder
 from solver import registry
 from solver.params import as_dict, param
 from solver.results import write_json
-from solver.rod.cli import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
+from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,11 @@ STATE_SELECTION = ("the coil connected to the inertia-free coil of the same thre
                    "(uc_curve --inertia gives every coexisting coil of the H-branch)")
 
 TERMS = ("gravity", "stretching", "bending", "twist", "inertia (optional)", "surface_tension (optional)")
+
+
+def cost(p: SteadyCoilingParams) -> float:
+    """Rough run time [s]: about 1.5 s per solve at 80 P3 cells, linear in the unknowns."""
+    return 3.0 + 1.5 * (2 if p.compare_contact else 1) * p.cells * p.degree / 240
 
 
 def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
@@ -122,4 +127,4 @@ def _report(s: dict) -> None:
 
 
 registry.register("steady_coiling", "steady coiling on a fixed plate: Omega_c, R_c, U_c, a(z) (FE rod, SNES)",
-                  SteadyCoilingParams, run, terms=TERMS, check=check_thread_params)
+                  SteadyCoilingParams, run, terms=TERMS, check=check_thread_params, cost=cost)

@@ -30,7 +30,7 @@ CHEAP = {
     "dragged_sweep": ["--cells", "20", "--V-max-over-Uc", "2", "--V-min-over-Uc", "1.2", "--profiles-at", "1.5",
                       "--meanders-at="],
     "meander_onset": ["--cells", "20", "--scan-points", "4", "--no-time-check"],
-    "onset_map": ["--cells", "20", "--H-min", "0.8", "--points", "1", "--scan-points", "4", "--no-time-check"],
+    "onset_map": ["--cells", "20", "--H-min", "0.8", "--points", "1", "--scan-points", "4"],
     "gm_orbit": ["--v", "0.6"],
     "gm_sweep": ["--points", "11"],
     "gm_bifurcation": ["--depth", "0"],

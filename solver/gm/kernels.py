@@ -31,22 +31,25 @@ _JIT = dict(cache=True, nogil=True, fastmath=False)
 
 
 @njit(**_JIT)
+def _seed3(b, r, c, s):
+    """The seed's law and its partials at (r, phi) given c = cos(phi), s = sin(phi)."""
+    d = 1.0 - b * c
+    A = b * b * c / d
+    Ap = -b * b * s / (d * d)
+    sr = math.sqrt(r)
+    k = sr * (1.0 + A * r) * s
+    kr = 0.0
+    if r > 0.0:
+        kr = (1.0 + A * r) * s / (2.0 * sr) + sr * A * s
+    kph = sr * (Ap * r * s + (1.0 + A * r) * c)
+    return k, kr, kph
+
+
+@njit(**_JIT)
 def kappa3(code, kp, r, phi):
     """kappa(r, phi) and its partials (dkappa/dr, dkappa/dphi); dkappa/dr = 0 at r = 0."""
     if code == 0:
-        b = kp[0]
-        c = math.cos(phi)
-        s = math.sin(phi)
-        d = 1.0 - b * c
-        A = b * b * c / d
-        Ap = -b * b * s / (d * d)
-        sr = math.sqrt(r)
-        k = sr * (1.0 + A * r) * s
-        kr = 0.0
-        if r > 0.0:
-            kr = (1.0 + A * r) * s / (2.0 * sr) + sr * A * s
-        kph = sr * (Ap * r * s + (1.0 + A * r) * c)
-        return k, kr, kph
+        return _seed3(kp[0], r, math.cos(phi), math.sin(phi))
     ne = int(kp[0])
     nf = int(kp[1])
     ia = 2 + ne
@@ -84,31 +87,56 @@ def kappa_array(code, kp, r, phi, out):
 
 
 @njit(**_JIT)
+def _curv(code, kp, x, y, th, c, s):
+    """kappa, dkappa/dr, dkappa/dphi at the state (x, y, theta), c = cos(theta), s = sin(theta).
+
+    Also returns r and (cos psi, sin psi) = (x, y)/r. For the seed's law cos(phi) and
+    sin(phi) follow from the angle-difference formulas, so that no atan2 and no second
+    sine/cosine pair is evaluated (the hot path of every integrator); at r = 0 the law
+    and its partials vanish whatever psi is, and psi = 0 is taken.
+    """
+    r = math.sqrt(x * x + y * y)
+    cp = 1.0
+    sp = 0.0
+    if r > 0.0:
+        cp = x / r
+        sp = y / r
+    if code == 0:
+        k, kr, kph = _seed3(kp[0], r, c * cp + s * sp, s * cp - c * sp)
+    else:
+        k, kr, kph = kappa3(code, kp, r, th - math.atan2(y, x))
+    return k, kr, kph, r, cp, sp
+
+
+@njit(**_JIT)
+def _jac_row(kr, kph, r, cp, sp):
+    """dkappa/dx, dkappa/dy from the polar partials (cp, sp = cos psi, sin psi).
+
+    With phi = theta - atan2(y, x): dphi/dx = sin(psi)/r, dphi/dy = -cos(psi)/r. At r = 0
+    both are taken as 0, like dkappa/dr (the Jacobian is O(r^-1/2) there, see above).
+    """
+    if r > 0.0:
+        return kr * cp + kph * sp / r, kr * sp - kph * cp / r
+    return 0.0, 0.0
+
+
+@njit(**_JIT)
 def rhs(u, v, code, kp, f):
     """Cartesian right-hand side f(u) into f."""
-    x = u[0]
-    y = u[1]
-    th = u[2]
-    r = math.sqrt(x * x + y * y)
-    psi = math.atan2(y, x)
-    k, kr, kph = kappa3(code, kp, r, th - psi)
-    f[0] = math.cos(th) + v
-    f[1] = math.sin(th)
+    c = math.cos(u[2])
+    s = math.sin(u[2])
+    k = _curv(code, kp, u[0], u[1], u[2], c, s)[0]
+    f[0] = c + v
+    f[1] = s
     f[2] = k
 
 
 @njit(**_JIT)
 def rhs_jac(u, v, code, kp, f, J):
     """Right-hand side and its Jacobian (J[i, j] = df_i/du_j)."""
-    x = u[0]
-    y = u[1]
-    th = u[2]
-    r2 = x * x + y * y
-    r = math.sqrt(r2)
-    psi = math.atan2(y, x)
-    k, kr, kph = kappa3(code, kp, r, th - psi)
-    c = math.cos(th)
-    s = math.sin(th)
+    c = math.cos(u[2])
+    s = math.sin(u[2])
+    k, kr, kph, r, cp, sp = _curv(code, kp, u[0], u[1], u[2], c, s)
     f[0] = c + v
     f[1] = s
     f[2] = k
@@ -117,34 +145,98 @@ def rhs_jac(u, v, code, kp, f, J):
             J[i, j] = 0.0
     J[0, 2] = -s
     J[1, 2] = c
-    if r2 > 0.0:
-        # phi = theta - atan2(y, x): dphi/dx = y/r^2, dphi/dy = -x/r^2
-        J[2, 0] = kr * x / r + kph * y / r2
-        J[2, 1] = kr * y / r - kph * x / r2
+    J[2, 0], J[2, 1] = _jac_row(kr, kph, r, cp, sp)
     J[2, 2] = kph
 
 
+#: layout of the variational state: u (3), then the 3x5 sensitivity matrix W, row-major,
+#: whose columns are du/du0 (3), du/dT and du/dv
+NZ = 18
+
+
 @njit(**_JIT)
-def _var_rhs(z, T, v, code, kp, out, f, J):
-    rhs_jac(z[0:3], v, code, kp, f, J)
+def _var_rhs(z, T, v, code, kp, out):
+    """Right-hand side of the state and its sensitivities (kernel docstring).
+
+    The Jacobian has only four nonzero entries besides row 2 (-sin, cos in column 2), so
+    the products J W are written out: 5 columns times 5 multiply-adds.
+    """
+    c = math.cos(z[2])
+    s = math.sin(z[2])
+    k, kr, kph, r, cp, sp = _curv(code, kp, z[0], z[1], z[2], c, s)
+    a, b = _jac_row(kr, kph, r, cp, sp)
+    out[0] = T * (c + v)
+    out[1] = T * s
+    out[2] = T * k
+    # W rows: z[3:8] (x), z[8:13] (y), z[13:18] (theta)
+    for j in range(5):
+        w0 = z[3 + j]
+        w1 = z[8 + j]
+        w2 = z[13 + j]
+        out[3 + j] = -T * s * w2
+        out[8 + j] = T * c * w2
+        out[13 + j] = T * (a * w0 + b * w1 + kph * w2)
+    # d/dT of u_tau = T f: + f; d/dv of f: + e_x
+    out[6] += c + v
+    out[11] += s
+    out[16] += k
+    out[7] += T
+
+
+@njit(**_JIT)
+def _var_steps(z, T, v, dtau, i0, i1, code, kp, traj, work):
+    """RK4 steps i0 .. i1-1 of the mesh dtau on the variational state z (in place).
+
+    States are stored into traj[i + 1] when traj has dtau.size + 1 rows.
+    """
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    w = work[4]
+    store = traj.shape[0] == dtau.size + 1
+    for step in range(i0, i1):
+        h = dtau[step]
+        _var_rhs(z, T, v, code, kp, k1)
+        for i in range(NZ):
+            w[i] = z[i] + 0.5 * h * k1[i]
+        _var_rhs(w, T, v, code, kp, k2)
+        for i in range(NZ):
+            w[i] = z[i] + 0.5 * h * k2[i]
+        _var_rhs(w, T, v, code, kp, k3)
+        for i in range(NZ):
+            w[i] = z[i] + h * k3[i]
+        _var_rhs(w, T, v, code, kp, k4)
+        for i in range(NZ):
+            z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if store:
+            traj[step + 1, 0] = z[0]
+            traj[step + 1, 1] = z[1]
+            traj[step + 1, 2] = z[2]
+
+
+@njit(**_JIT)
+def _var_start(z, u0):
+    """Start values: the state u0 and the sensitivities W = [I | 0 | 0]."""
+    for i in range(NZ):
+        z[i] = 0.0
+    z[0] = u0[0]
+    z[1] = u0[1]
+    z[2] = u0[2]
+    z[3] = 1.0
+    z[9] = 1.0
+    z[15] = 1.0
+
+
+@njit(**_JIT)
+def _var_out(z, out):
+    """The public 18-vector (u, Y row-major, du/dT, du/dv) from the internal layout."""
     for i in range(3):
-        out[i] = T * f[i]
-    # Y' = T J Y (row-major Y in z[3:12])
-    for i in range(3):
+        out[i] = z[i]
         for j in range(3):
-            acc = 0.0
-            for m in range(3):
-                acc += J[i, m] * z[3 + 3 * m + j]
-            out[3 + 3 * i + j] = T * acc
-    for i in range(3):
-        aT = 0.0
-        av = 0.0
-        for m in range(3):
-            aT += J[i, m] * z[12 + m]
-            av += J[i, m] * z[15 + m]
-        out[12 + i] = f[i] + T * aT
-        out[15 + i] = T * av
-    out[15] += T  # d f / d v = e_x
+            out[3 + 3 * i + j] = z[3 + 5 * i + j]
+        out[12 + i] = z[3 + 5 * i + 3]
+        out[15 + i] = z[3 + 5 * i + 4]
 
 
 @njit(**_JIT)
@@ -158,46 +250,45 @@ def flow_var_mesh(u0, T, v, dtau, code, kp, traj):
     Returns a vector z of 18 entries: u(1) (3), the monodromy Y = du(1)/du0 (9, row-major),
     du(1)/dT (3), du(1)/dv (3). If ``traj`` has len(dtau) + 1 rows the states are stored.
     """
-    n = 18
-    N = dtau.size
-    z = np.zeros(n)
-    z[0:3] = u0
-    z[3] = 1.0
-    z[7] = 1.0
-    z[11] = 1.0
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    w = np.empty(n)
-    f = np.empty(3)
-    J = np.empty((3, 3))
-    store = traj.shape[0] == N + 1
-    if store:
-        traj[0, :] = z[0:3]
-    for step in range(N):
-        h = dtau[step]
-        _var_rhs(z, T, v, code, kp, k1, f, J)
-        for i in range(n):
-            w[i] = z[i] + 0.5 * h * k1[i]
-        _var_rhs(w, T, v, code, kp, k2, f, J)
-        for i in range(n):
-            w[i] = z[i] + 0.5 * h * k2[i]
-        _var_rhs(w, T, v, code, kp, k3, f, J)
-        for i in range(n):
-            w[i] = z[i] + h * k3[i]
-        _var_rhs(w, T, v, code, kp, k4, f, J)
-        for i in range(n):
-            z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        if store:
-            traj[step + 1, :] = z[0:3]
-    return z
+    z = np.empty(NZ)
+    work = np.empty((5, NZ))
+    _var_start(z, u0)
+    if traj.shape[0] == dtau.size + 1:
+        traj[0, :] = u0
+    _var_steps(z, T, v, dtau, 0, dtau.size, code, kp, traj, work)
+    out = np.empty(NZ)
+    _var_out(z, out)
+    return out
 
 
 @njit(**_JIT)
 def flow_var(u0, T, v, N, code, kp, traj):
     """:func:`flow_var_mesh` on the uniform mesh of N steps."""
     return flow_var_mesh(u0, T, v, np.full(N, 1.0 / N), code, kp, traj)
+
+
+@njit(**_JIT)
+def flow_segments(X, T, v, dtau, bounds, code, kp, traj):
+    """Multiple shooting: integrate segment j from X[j] over the steps bounds[j]..bounds[j+1].
+
+    All segments in one compiled call (no Python between them). Row j of the result is
+    the 18-vector of :func:`flow_var_mesh` for segment j: its end state, the segment's
+    Jacobian du/dX[j], and du/dT, du/dv, each with zero sensitivities at the segment's start.
+    With ``traj`` of dtau.size + 1 rows the states are stored (each segment from its own
+    start; the nodes bounds[j] hold X[j]).
+    """
+    m = X.shape[0]
+    out = np.empty((m, NZ))
+    z = np.empty(NZ)
+    work = np.empty((5, NZ))
+    store = traj.shape[0] == dtau.size + 1
+    for j in range(m):
+        _var_start(z, X[j])
+        if store:
+            traj[bounds[j], :] = X[j]
+        _var_steps(z, T, v, dtau, bounds[j], bounds[j + 1], code, kp, traj, work)
+        _var_out(z, out[j])
+    return out
 
 
 @njit(**_JIT)
@@ -214,6 +305,14 @@ def _rk4_step(u, v, h, code, kp, k1, k2, k3, k4, w, out):
     rhs(w, v, code, kp, k4)
     for i in range(3):
         out[i] = u[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(**_JIT)
+def _hermite(t):
+    """The cubic Hermite basis (h00, h10, h01, h11) on [0, 1] at t."""
+    t2 = t * t
+    t3 = t2 * t
+    return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2
 
 
 @njit(**_JIT)
@@ -254,16 +353,12 @@ def integrate(u0, v, h, nsteps, code, kp, ysec, events, traj):
             rhs(un, v, code, kp, f1)
             t = g0 / (g0 - g1)
             for _ in range(8):
-                # cubic Hermite basis on [0, 1]
-                t2 = t * t
-                t3 = t2 * t
-                h00 = 2 * t3 - 3 * t2 + 1
-                h10 = t3 - 2 * t2 + t
-                h01 = -2 * t3 + 3 * t2
-                h11 = t3 - t2
+                # Newton on the Hermite interpolant of y; its derivative is the
+                # derivative basis (6t^2 - 6t, 3t^2 - 4t + 1, -6t^2 + 6t, 3t^2 - 2t)
+                h00, h10, h01, h11 = _hermite(t)
                 g = h00 * u[1] + h10 * h * f0[1] + h01 * un[1] + h11 * h * f1[1] - ysec
-                dg = ((6 * t2 - 6 * t) * u[1] + (3 * t2 - 4 * t + 1) * h * f0[1]
-                      + (-6 * t2 + 6 * t) * un[1] + (3 * t2 - 2 * t) * h * f1[1])
+                dg = ((6 * t * t - 6 * t) * (u[1] - un[1]) + (3 * t * t - 4 * t + 1) * h * f0[1]
+                      + (3 * t * t - 2 * t) * h * f1[1])
                 if dg == 0.0:
                     break
                 dt = g / dg
@@ -274,12 +369,7 @@ def integrate(u0, v, h, nsteps, code, kp, ysec, events, traj):
                     t = 1.0
                 if abs(dt) < 1e-15:
                     break
-            t2 = t * t
-            t3 = t2 * t
-            h00 = 2 * t3 - 3 * t2 + 1
-            h10 = t3 - 2 * t2 + t
-            h01 = -2 * t3 + 3 * t2
-            h11 = t3 - t2
+            h00, h10, h01, h11 = _hermite(t)
             events[nev, 0] = (step + t) * h
             for i in range(3):
                 events[nev, 1 + i] = h00 * u[i] + h10 * h * f0[i] + h01 * un[i] + h11 * h * f1[i]

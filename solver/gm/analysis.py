@@ -87,7 +87,8 @@ def sweep(vs: Sequence[float], law: CurvatureLaw | None = None, u_start=None, *,
         model = GM(float(v), law)
         try:
             orb, st = find_orbit(model, u, h=h, s_max=s_max)
-            pattern, sig = name_orbit(model, orb)
+            # the records keep the amplitude, not the self-intersections of the trace
+            pattern, sig = name_orbit(model, orb, crossings=False)
             rec = SweepRecord(float(v), pattern, orb, sig, st.s_settle)
             u = (orb.u0 if orb is not None else st.state).copy()
         except SolveError as e:
@@ -121,6 +122,9 @@ class Diagram:
     seeds: list = field(default_factory=list)
     wall_time: float = 0.0
     corrections: int = 0
+    #: wall time (s) of the parts: "seeds" (sweeps and multi-start integrations, with their
+    #: Newton refinement) and "continuation" (all branches, location, branch switching)
+    timings: dict = field(default_factory=dict)
 
     @property
     def bifurcations(self) -> list:
@@ -193,9 +197,10 @@ def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
                 except SolveError:
                     continue
                 if orb is not None:
-                    seeds.append((orb, name_orbit(GM(v, law), orb)[0], "multistart"))
+                    seeds.append((orb, name_orbit(GM(v, law), orb, crossings=False)[0], "multistart"))
     if progress:
         progress()
+    t_seeds = time.perf_counter()
     # prefer seeds deep inside their stability range: sort by the largest multiplier
     seeds.sort(key=lambda s: float(np.max(np.abs(s[0].multipliers))))
     taken = set()
@@ -255,7 +260,9 @@ def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
                      if abs(b.v - bif.v) > 1e-6)
         if progress:
             progress()
-    dg.wall_time = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    dg.wall_time = t1 - t0
+    dg.timings = dict(seeds=t_seeds - t0, continuation=t1 - t_seeds)
     dg.corrections = cont.n_corrections
     return dg
 

@@ -1,17 +1,31 @@
 r"""Pseudo-arclength continuation of periodic orbits of the GM, with bifurcation detection.
 
-Unknowns :math:`X = (u_0, T, v)`; equations (see :mod:`solver.gm.orbits`):
+Multiple shooting on the RK4 mesh of :mod:`solver.gm.orbits`: the mesh in the scaled time
+:math:`\tau = s/T` is cut into ``m`` segments at :math:`\tau_j = j/m`, segment ``j`` starts
+from its own state :math:`X_j` and the unknowns are :math:`(X_0, \dots, X_{m-1}, T, v)`:
 
 .. math::
 
-    G(u_0, T, v) = \Phi_{cT}(u_0; v) - P u_0 - 2\pi m\,e_\theta = 0, \qquad
-    f(u_{prev})\cdot(u_0 - u_{prev}) = 0,
+    \Phi_j(X_j) - X_{j+1} = 0 \ (j < m - 1), \qquad
+    \Phi_{m-1}(X_{m-1}) - P X_0 - 2\pi k\,e_\theta = 0, \qquad
+    f(u_{prev})\cdot(X_0 - u_{prev}) = 0,
 
-closed by the pseudo-arclength condition :math:`t\cdot(Z - Z_{pred}) = 0` in the scaled
-variables :math:`Z = (u_0, T/T_s, v)`. The tangent :math:`t` spans the null space of the
-4x5 Jacobian (exact for the discrete map: variational equations on the same mesh).
-Symmetric branches (meanders, alternating loops) are continued in the half-period
-formulation, in which a symmetry-breaking bifurcation is a regular point.
+closed by the pseudo-arclength condition :math:`t\cdot(Z - Z_{pred}) = 0` on the visible
+variables :math:`Z = (X_0, T/T_s, v)`. The segments integrate the very same RK4 steps as
+single shooting would (the cuts only add a node where a step straddles one), so the
+discrete orbits, their multipliers (the monodromy is the product of the segment
+Jacobians) and the located thresholds are those of single shooting. What changes is the
+conditioning: an orbit whose multiplier is :math:`\mu` has segment Jacobians of size
+:math:`|\mu|^{1/m}` only, so Newton converges in three or four iterations up to the end
+of the unstable branches (:math:`|\mu| = 10^4`), where single shooting needed five to
+seven and ever shorter steps. All segments are integrated in one compiled call per Newton
+iteration. Symmetric branches (meanders, alternating loops) are continued in the
+half-period formulation, in which a symmetry-breaking bifurcation is a regular point.
+
+Step control: the step is scaled after each point by :math:`\sqrt{e_*/e}`, :math:`e` the
+distance between predicted and corrected point, i.e. on the curvature of the branch
+(:math:`e \approx \kappa\,ds^2/2`), within a factor 0.5 to 1.6 per step and below
+``ds_max``; a corrector that needs six or more iterations also shortens it.
 
 Test functions, from the nontrivial multipliers of the monodromy :math:`M` (or of the
 half-period map :math:`H = R\,\partial\Phi_{T/2}/\partial u_0`, :math:`M = H^2`, for
@@ -42,21 +56,39 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
+from solver.gm import kernels
+from solver.gm import orbits as _orbits
 from solver.gm.model import GM, MIRROR
-from solver.gm.orbits import H_SHOOT, MESH_E2, Orbit, flow, make_mesh, mesh_steps, name_orbit
+from solver.gm.orbits import (
+    H_SHOOT,
+    Orbit,
+    SegmentMesh,
+    graded_mesh,
+    make_mesh,
+    mesh_steps,
+    name_orbit,
+    newton_converged,
+    segment_mesh,
+)
 
 log = logging.getLogger(__name__)
+_NOTRAJ = np.empty((0, 3))
 
 TYPES = ("fold", "period_doubling", "torus", "symmetry_breaking")
 
 
 @dataclass
 class Point:
-    """A corrected point of a branch."""
+    """A corrected point of a branch.
+
+    ``Z`` and ``t`` are the visible unknowns (x0, y0, theta0, T/T_s, v) and the unit
+    tangent in them; ``X`` and ``tx`` the same with all segment start states (multiple
+    shooting), ``tx`` scaled so that its visible part is ``t``.
+    """
 
     orbit: Orbit
     Z: np.ndarray
@@ -64,7 +96,10 @@ class Point:
     tests: dict
     pattern: str = ""
     amplitude: float = float("nan")
-    rmin: float = 0.0  # closest approach to the axis (0 = unknown: use a graded mesh)
+    rmin: float = 0.0  # closest approach to the axis at the mesh nodes
+    X: np.ndarray | None = field(default=None, repr=False)
+    tx: np.ndarray | None = field(default=None, repr=False)
+    r_nodes: np.ndarray | None = field(default=None, repr=False)  # r at the mesh nodes
 
     @property
     def v(self) -> float:
@@ -139,177 +174,250 @@ class Branch:
         return out
 
 
+def visible(X: np.ndarray) -> np.ndarray:
+    """The visible unknowns (x0, y0, theta0, T/T_s, v) of a multiple-shooting vector."""
+    return np.concatenate([X[:3], X[-2:]])
+
+
+@dataclass
+class _Step:
+    """What stays fixed during one continuation step (one corrector run)."""
+
+    sym: bool
+    k: int          # winding (general) or theta shift (symmetric)
+    Ts: float       # period scale of the branch
+    mesh: SegmentMesh
+    uref: np.ndarray
+    fref: np.ndarray
+
+
+@dataclass
 class Continuation:
     """Pseudo-arclength continuation of one branch (see module docstring).
 
     Args:
         model: the GM (its curvature law is used; v is varied).
         h: target RK4 step of the shooting mesh.
+        segment_length: arclength (units R_c) of one multiple-shooting segment; a branch
+            keeps the number of segments its first orbit gets.
         ds: initial step; ds_max, ds_min: bounds (scaled arclength).
+        predictor_error: target distance between predicted and corrected points, which
+            sets the step from the curvature of the branch.
         max_points: points per direction.
         v_range: the branch stops when v leaves this interval.
         T_max: the branch stops when the period exceeds this (approach to a homoclinic orbit).
-        mu_max: the branch stops when a multiplier exceeds this in modulus (single shooting
-            loses its accuracy as cond(M - I) grows).
+        mu_max: the branch stops when a multiplier exceeds this in modulus (the far ends
+            of the unstable branches, which seem to approach long-period orbits).
         amp_min: the branch stops when the orbit shrinks below this amplitude (v -> 1).
         locate_tol: tolerance on v for located bifurcations.
+        classify: name the pattern of every point (and measure its amplitude).
     """
 
-    def __init__(self, model: GM, *, h: float = H_SHOOT, ds: float = 0.02,
-                 ds_max: float = 0.08, ds_min: float = 1e-6, max_points: int = 400,
-                 v_range=(0.0, 1.0), T_max: float = 250.0, amp_min: float = 0.02,
-                 locate_tol: float = 1e-11, classify: bool = True, mu_max: float = 1e4):
-        self.model = model
-        self.h = h
-        self.ds0 = ds
-        self.ds_max = ds_max
-        self.ds_min = ds_min
-        self.max_points = max_points
-        self.v_range = v_range
-        self.T_max = T_max
-        self.amp_min = amp_min
-        self.locate_tol = locate_tol
-        self.classify = classify
-        self.mu_max = mu_max
-        self.ds_stall = 1e-4
-        self.n_corrections = 0
+    model: GM
+    _: KW_ONLY
+    h: float = H_SHOOT
+    segment_length: float = 0.5
+    ds: float = 0.02
+    ds_max: float = 0.08
+    ds_min: float = 1e-6
+    predictor_error: float = 1e-3
+    max_points: int = 400
+    v_range: tuple = (0.0, 1.0)
+    T_max: float = 250.0
+    amp_min: float = 0.02
+    locate_tol: float = 1e-11
+    classify: bool = True
+    mu_max: float = 1e4
+    ds_stall: float = 1e-4
+    n_corrections: int = field(default=0, init=False)
 
     # -- the nonlinear system ------------------------------------------------------
-    def _F(self, Z, sym, m, Ts, N, uref, fref):
-        u0 = Z[:3]
-        T = Z[3] * Ts
-        v = Z[4]
+    def _F(self, X, st: _Step):
+        """Residual (3m + 1) and Jacobian (3m + 1, 3m + 2) at X, and the monodromy."""
+        m = st.mesh.segments
+        S = X[:3 * m].reshape(m, 3)
+        T = X[-2] * st.Ts
         # the equations are defined for any real v: a predictor may step past v = 0 or 1
-        G, Y, uT, uv = _shoot_any_v(self.model, u0, T, v, sym, m, N)
-        F = np.concatenate([G, [fref @ (u0 - uref)]])
-        P = MIRROR if sym else np.eye(3)
-        J = np.zeros((4, 5))
-        J[:3, :3] = Y - P
-        J[:3, 3] = uT * Ts
-        J[:3, 4] = uv
-        J[3, :3] = fref
-        return F, J, Y
+        G, Y, uT, uv = _orbits.shoot_segments(self.model, S, T, X[-1], st.sym, st.k, st.mesh)
+        self.n_corrections += 1
+        F = np.concatenate([G.ravel(), [st.fref @ (S[0] - st.uref)]])
+        n = 3 * m
+        J = np.zeros((n + 1, n + 2))
+        for j in range(m):
+            r = slice(3 * j, 3 * j + 3)
+            J[r, r] = Y[j]
+            if j < m - 1:
+                J[r, 3 * j + 3:3 * j + 6] = -np.eye(3)
+        J[n - 3:n, 0:3] -= MIRROR if st.sym else np.eye(3)
+        J[:n, n] = (uT * st.Ts).ravel()
+        J[:n, n + 1] = uv.ravel()
+        J[n, 0:3] = st.fref
+        M = Y[0]
+        for j in range(1, m):
+            M = Y[j] @ M
+        return F, J, M
 
-    def _correct(self, Zp, t, sym, m, Ts, N, uref, fref, maxit=8, tol=1e-10):
-        Z = Zp.copy()
-        d = np.full(5, np.inf)
+    @staticmethod
+    def _norm(x):
+        """Norm of the visible part (the arclength metric)."""
+        return float(np.linalg.norm(visible(x)))
+
+    @staticmethod
+    def _dot(a, b):
+        """Inner product of the visible parts."""
+        return float(visible(a) @ visible(b))
+
+    @staticmethod
+    def _row(tx):
+        """The pseudo-arclength row: the visible part of the tangent, zeros elsewhere."""
+        r = np.zeros(tx.size)
+        r[:3] = tx[:3]
+        r[-2:] = tx[-2:]
+        return r
+
+    def _correct(self, Xp, tx, st: _Step, maxit=8, tol=1e-10):
+        """Newton from the predictor Xp on the hyperplane through it normal to the tangent.
+
+        Converged when the Newton step computed at an iterate is below ``tol`` (or stalls at
+        the round-off floor below 1e-9) and the residual at that iterate is below
+        :data:`solver.gm.orbits.RESIDUAL_TOL`; that iterate is returned, with the
+        monodromy and the tangent evaluated there.
+
+        Returns:
+            (X, tangent, monodromy, r at the mesh nodes, iterations), or None.
+        """
+        row = self._row(tx)
+        X = Xp.copy()
+        dn = np.inf
+        traj = np.empty((st.mesh.dtau.size + 1, 3))
         for it in range(1, maxit + 1):
-            d_prev = d
-            F, J, Y = self._F(Z, sym, m, Ts, N, uref, fref)
+            dn_prev = dn
+            res, d, tn, M = newton_step(self.model, X, Xp, row, st, traj)
             self.n_corrections += 1
-            if not np.all(np.isfinite(F)):
+            if not (res >= 0.0 and np.all(np.isfinite(d))):
                 return None
-            A = np.vstack([J, t])
-            rhs = -np.concatenate([F, [t @ (Z - Zp)]])
-            try:
-                d = np.linalg.solve(A, rhs)
-            except np.linalg.LinAlgError:
-                return None
-            Z = Z + d
+            dn = float(np.linalg.norm(d))
             # a very tight tol (location) may sit below the round-off floor of strongly
             # unstable orbits: accept a stagnating iteration that is already at 1e-9
-            stalled = it >= 4 and np.linalg.norm(d) < 1e-9 and np.linalg.norm(d) > 0.5 * np.linalg.norm(d_prev)
-            if (np.linalg.norm(d) < tol or stalled) and np.linalg.norm(F) < 1e-6:
-                # converged (quadratically: the residual at the new Z is O(|d|^2)); the
-                # Jacobian of the last iterate differs from the one at Z by O(|d|) < tol,
-                # so it serves for the tangent and the multipliers without another shot.
-                # tangent: null vector of J, oriented like the previous one
-                tn = np.linalg.solve(np.vstack([J, t]), np.concatenate([np.zeros(4), [1.0]]))
-                tn /= np.linalg.norm(tn)
-                return Z, tn, Y, it
+            stalled = it >= 4 and dn < 1e-9 and dn > 0.5 * dn_prev
+            if newton_converged(dn < tol or stalled, res):
+                return X, tn / self._norm(tn), M, np.hypot(traj[:, 0], traj[:, 1]), it
+            X = X + d
         return None
 
-    def _make_point(self, Z, t, Y, sym, m, Ts, N) -> Point:
-        v = float(Z[4])
-        orb = Orbit(v, Z[:3].copy(), float(Z[3] * Ts), sym, m, N, Y.copy(), np.zeros(3),
-                    np.zeros(3))
-        tests = bifurcation_tests(orb, t)
-        pt = Point(orb, Z.copy(), t.copy(), tests)
-        if self.classify:
-            try:
-                pt.pattern, sig = name_orbit(self.model.with_v(min(max(v, 0.0), 1.0)), orb, 400,
-                                             crossings=False)
-                pt.amplitude = sig.amplitude if sig is not None else 0.0
-                pt.rmin = sig.rmin if sig is not None else 0.0
-            except Exception:  # classification is cosmetic; never stop a branch for it
-                pt.pattern = "unclassified"
+    def _point(self, X, tx, M, r, st: _Step, classify: bool | None = None) -> Point:
+        v = float(X[-1])
+        Z = visible(X)
+        t = visible(tx)
+        orb = Orbit(v, Z[:3].copy(), float(Z[3] * st.Ts), st.sym, st.k, st.mesh.dtau, M.copy(),
+                    np.zeros(3), np.zeros(3))
+        pt = Point(orb, Z, t, bifurcation_tests(orb, t), rmin=float(r.min()), X=X.copy(),
+                   tx=tx.copy(), r_nodes=r)
+        if self.classify if classify is None else classify:
+            self._name(pt)
         return pt
 
+    def _name(self, pt: Point) -> None:
+        try:
+            pt.pattern, sig = name_orbit(self.model.with_v(min(max(pt.v, 0.0), 1.0)), pt.orbit, 400,
+                                         crossings=False)
+            pt.amplitude = sig.amplitude if sig is not None else 0.0
+        except Exception:  # classification is cosmetic; never stop a branch for it
+            pt.pattern = "unclassified"
+
     # -- one branch ----------------------------------------------------------------
+    def _start(self, orb: Orbit, tangent0):
+        """The first point: segment states integrated from the orbit, and the tangent."""
+        model = self.model.with_v(orb.v)
+        m = max(1, int(round((0.5 if orb.sym else 1.0) * orb.T / self.segment_length)))
+        mesh = segment_mesh(make_mesh(model, orb.u0, orb.T, orb.sym, self.h), m)
+        traj = np.empty((mesh.dtau.size + 1, 3))
+        _orbits.flow(model, orb.u0, (0.5 if orb.sym else 1.0) * orb.T, mesh.dtau, traj=traj)
+        S = traj[mesh.bounds[:-1]].copy()
+        S[0] = orb.u0
+        X0 = np.concatenate([S.ravel(), [1.0, orb.v]])
+        st = _Step(orb.sym, orb.m, orb.T, mesh, orb.u0.copy(), _unit(model.rhs(orb.u0)))
+        F, J, M = self._F(X0, st)
+        if tangent0 is None:
+            t0 = _null(J)
+        else:
+            # propagate (du0, dT/T_s, dv) through the linearised segments
+            t5 = np.asarray(tangent0, float)
+            t0 = np.empty(3 * m + 2)
+            t0[-2:] = t5[3:]
+            t0[:3] = t5[:3]
+            for j in range(m - 1):
+                rows = J[3 * j:3 * j + 3]
+                t0[3 * j + 3:3 * j + 6] = (rows[:, 3 * j:3 * j + 3] @ t0[3 * j:3 * j + 3]
+                                           + rows[:, -2:] @ t0[-2:])
+        t0 /= self._norm(t0)
+        return self._point(X0, t0, M, np.hypot(traj[:, 0], traj[:, 1]), st), st
+
     def run(self, orb: Orbit, name: str, *, direction: int = 1, tangent0=None,
             progress: Callable[[], None] | None = None, origin: str = "",
             stop_at_branch_point: bool = True) -> Branch:
         """Continue the branch through ``orb`` in both directions (or along ``tangent0``)."""
         br = Branch(name, orb.sym, orb.m, origin=origin)
-        Ts = orb.T
-        Z0 = np.concatenate([orb.u0, [orb.T / Ts, orb.v]])
-        N = make_mesh(self.model.with_v(orb.v), orb.u0, orb.T, orb.sym, self.h)
-        uref = orb.u0.copy()
-        fref = _unit(self.model.with_v(orb.v).rhs(uref))
-        F, J, Y = self._F(Z0, orb.sym, orb.m, Ts, N, uref, fref)
-        if tangent0 is None:
-            t0 = _null(J)
-        else:
-            t0 = np.asarray(tangent0, float)
-            t0 = t0 / np.linalg.norm(t0)
-        first = self._make_point(Z0, t0, Y, orb.sym, orb.m, Ts, N)
+        first, st = self._start(orb, tangent0)
         halves = []
         dirs = (1, -1) if tangent0 is None else (1,)
         for sgn in dirs:
-            t = t0 * sgn
-            if tangent0 is None and abs(t[4]) > 1e-9 and np.sign(t[4]) != direction * sgn:
-                t = -t
+            tx = first.tx * sgn
+            if tangent0 is None and abs(tx[-1]) > 1e-9 and np.sign(tx[-1]) != direction * sgn:
+                tx = -tx
+            t = visible(tx)
             start = Point(first.orbit, first.Z, t, bifurcation_tests(first.orbit, t),
-                          first.pattern, first.amplitude, first.rmin)
-            pts, bifs, end = self._walk(start, t, orb.sym, orb.m, Ts, br.name, progress,
-                                        stop_at_branch_point)
-            halves.append((pts, bifs, end))
+                          first.pattern, first.amplitude, first.rmin, first.X, tx, first.r_nodes)
+            pts, bifs, end = self._walk(start, st.Ts, br.name, progress, stop_at_branch_point)
+            halves.append((pts, bifs))
             br.ends.append(end)
         if len(halves) == 2:
-            (p1, b1, _), (p2, b2, _) = halves
+            (p1, b1), (p2, b2) = halves
             br.points = list(reversed(p2)) + [first] + p1
             br.bifurcations = b2 + b1
         else:
-            p1, b1, _ = halves[0]
+            p1, b1 = halves[0]
             br.points = [first] + p1
             br.bifurcations = b1
         return br
 
-    def _walk(self, first: Point, t, sym, m, Ts, bname, progress, stop_at_bp):
+    def _walk(self, first: Point, Ts, bname, progress, stop_at_bp):
         pts, bifs = [], []
         prev = first
-        prev_t = t.copy()
-        ds = self.ds0
+        sym, k = first.orbit.sym, first.orbit.m
+        ds = self.ds
         end = "max_points"
         stall = 0
+        kappa = None  # curvature vector of the branch, from the last two tangents
         for _ in range(self.max_points):
             uref = prev.orbit.u0.copy()
             fref = _unit(self.model.with_v(min(max(prev.v, 0.0), 1.0)).rhs(uref))
-            N = self._mesh(prev, sym)
+            st = _Step(sym, k, Ts, self._mesh(prev, sym), uref, fref)
             res = None
             while ds >= self.ds_min:
-                Zp = prev.Z + ds * prev_t
-                res = self._correct(Zp, prev_t, sym, m, Ts, N, uref, fref)
-                if res is not None and np.linalg.norm(res[0] - prev.Z) < 3 * ds:
+                Xp = prev.X + ds * prev.tx
+                if kappa is not None:
+                    Xp += 0.5 * ds * ds * kappa
+                res = self._correct(Xp, prev.tx, st)
+                if res is not None and self._norm(res[0] - prev.X) < 3 * ds:
                     break
                 res = None
                 ds *= 0.5
             if res is None:
                 end = "step_too_small"
                 break
-            Z, tn, Y, it = res
-            pt = self._make_point(Z, tn, Y, sym, m, Ts, N)
+            X, tn, M, r, it = res
+            pt = self._point(X, tn, M, r, st)
             # bifurcations between prev and pt
-            found = self._detect(prev, pt, prev_t, sym, m, Ts, N, uref, fref, ds, bname)
+            found = self._detect(prev, pt, st, bname)
             bifs.extend(found)
             # keep the located points on the branch, in arclength order
-            for b in sorted(found, key=lambda b: float(prev_t @ (b.point.Z - prev.Z))):
+            for b in sorted(found, key=lambda b: self._dot(prev.tx, b.point.X - prev.X)):
                 pts.append(b.point)
-            v = pt.v
             lo, hi = self.v_range
-            if not (lo <= v <= hi):
-                bound = lo if v < lo else hi
-                edge = self._locate_v(prev, pt, prev_t, bound, sym, m, Ts, N, uref, fref)
+            if not (lo <= pt.v <= hi):
+                bound = lo if pt.v < lo else hi
+                edge = self._locate_v(prev, bound, st)
                 if edge is not None:
                     pts.append(edge)
                 end = f"v={bound:g} reached"
@@ -321,7 +429,7 @@ class Continuation:
                 end = "branch_point"
                 break
             if np.max(np.abs(pt.orbit.multipliers)) > self.mu_max:
-                end = "too_unstable_for_single_shooting"
+                end = "mu_max_reached"
                 break
             if pt.orbit.T > self.T_max:
                 end = "period_too_long"
@@ -329,21 +437,31 @@ class Continuation:
             if self.classify and pt.amplitude < self.amp_min:
                 end = "amplitude_vanishes"
                 break
-            if len(pts) > 10 and np.linalg.norm(pt.Z - first.Z) < 0.5 * ds:
+            if len(pts) > 10 and self._norm(pt.X - first.X) < 0.5 * ds:
                 end = "closed_loop"
                 break
             stall = stall + 1 if ds < self.ds_stall else 0
             if stall >= 25:
                 end = "stalled"
                 break
-            prev, prev_t = pt, tn
-            ds = min(self.ds_max, ds * 1.4) if it <= 3 else (ds * 0.6 if it >= 6 else ds)
+            ds_done = ds
+            ds = self._next_step(ds, self._norm(X - Xp), it, kappa is not None)
+            kappa = (pt.tx - prev.tx) / ds_done
+            prev = pt
         return pts, bifs, end
 
+    def _next_step(self, ds: float, err: float, it: int, third: bool = False) -> float:
+        """The next step from the predictor error of this one (module docstring)."""
+        f = (self.predictor_error / max(err, 1e-300)) ** (1 / 3 if third else 0.5)
+        f = min(1.6, max(0.5, f))
+        if it >= 6:
+            f = min(f, 0.6)
+        return min(self.ds_max, ds * f)
+
     # -- detection and location -------------------------------------------------
-    def _detect(self, a: Point, b: Point, ta, sym, m, Ts, N, uref, fref, ds, bname):
+    def _detect(self, a: Point, b: Point, st: _Step, bname):
         out = []
-        keys = ["fold"] + (["sb", "torus_h"] if sym else ["pd", "torus", "bp"])
+        keys = ["fold"] + (["sb", "torus_h"] if st.sym else ["pd", "torus", "bp"])
         for key in keys:
             fa, fb = a.tests.get(key), b.tests.get(key)
             if fa is None or fb is None or not (np.isfinite(fa) and np.isfinite(fb)):
@@ -354,33 +472,34 @@ class Continuation:
                 continue
             if key == "bp" and np.sign(a.t[4]) != np.sign(b.t[4]):
                 continue  # a fold, reported as such
-            loc = self._locate(a, b, ta, key, sym, m, Ts, N, uref, fref)
+            loc = self._locate(a, b, key, st)
             if loc is None:
                 continue
             typ = dict(fold="fold", pd="period_doubling", torus="torus", torus_h="torus",
                        sb="symmetry_breaking", bp="symmetry_breaking")[key]
-            mult = loc.orbit.multipliers
             detail = ""
             if key == "bp":
                 detail = "end of an asymmetric branch on a symmetric one"
             if key == "torus_h":
                 detail = "complex pair of the half-period map on the unit circle"
-            out.append(Bifurcation(typ, float(loc.v), bname, float(loc.orbit.T), list(mult), loc,
-                                   detail))
+            out.append(Bifurcation(typ, float(loc.v), bname, float(loc.orbit.T),
+                                   list(loc.orbit.multipliers), loc, detail))
         return out
 
-    def _locate(self, a: Point, b: Point, ta, key, sym, m, Ts, N, uref, fref):
+    def _locate(self, a: Point, b: Point, key, st: _Step):
+        """Illinois iteration on the arclength along a's tangent for a zero of test ``key``."""
+        ta = a.tx
+        s_b = self._dot(ta, b.X - a.X)
+        known = [(0.0, a.X, a.tx), (s_b, b.X, b.tx)]
+
         def ev(sig):
-            Zp = a.Z + sig * ta
-            r = self._correct(Zp, ta, sym, m, Ts, N, uref, fref, tol=1e-12)
+            r = self._correct(self._guess(known, ta, sig), ta, st, tol=1e-12)
             if r is None:
                 return None, None
-            Z, tn, Y, _ = r
-            p = self._make_point_fast(Z, tn, Y, sym, m, Ts, N)
+            p = self._point(*r[:4], st, classify=False)
+            known.append((sig, p.X, p.tx))
             return p.tests[key], p
 
-        # arclength along the predictor direction of b
-        s_b = float(ta @ (b.Z - a.Z))
         s0, s1 = 0.0, s_b
         f0, f1 = a.tests[key], b.tests[key]
         p_best = None
@@ -391,7 +510,7 @@ class Continuation:
             if p is None:
                 return None
             p_best = p
-            if abs((s1 - s0) * ta[4]) < self.locate_tol or f == 0.0:
+            if abs((s1 - s0) * a.t[4]) < self.locate_tol or f == 0.0:
                 break
             if f * f1 < 0:
                 s0, f0 = s1, f1
@@ -400,47 +519,65 @@ class Continuation:
                 f0 = f0 * 0.5 if side == 1 else f0
                 side = 1
             s1, f1 = s, f
-            if abs(s1 - s0) * max(abs(ta[4]), 1e-3) < self.locate_tol:
+            if abs(s1 - s0) * max(abs(a.t[4]), 1e-3) < self.locate_tol:
                 break
         if p_best is not None and self.classify:
-            p_best.pattern, sig = name_orbit(self.model.with_v(min(max(p_best.v, 0), 1)), p_best.orbit, 400,
-                                             crossings=False)
-            p_best.amplitude = sig.amplitude if sig is not None else 0.0
+            self._name(p_best)
         return p_best
 
-    def _locate_v(self, a: Point, b: Point, ta, bound, sym, m, Ts, N, uref, fref):
-        """The point of the step a -> b where v equals ``bound`` (end of the v range)."""
-        if abs(ta[4]) < 1e-12:
+    def _guess(self, known, ta, sig):
+        """Start for the corrector on the hyperplane at arclength ``sig`` along ``ta``.
+
+        From the nearest point already on the branch, along its own tangent up to that
+        hyperplane: an error of second order in the distance, instead of in sig.
+        """
+        s_p, X, tx = min(known, key=lambda q: abs(q[0] - sig))
+        return X + (sig - s_p) / self._dot(ta, tx) * tx
+
+    def _locate_v(self, a: Point, bound, st: _Step):
+        """The point of the step from ``a`` where v equals ``bound`` (end of the v range)."""
+        ta = a.tx
+        if abs(ta[-1]) < 1e-12:
             return None
-        sig = (bound - a.v) / ta[4]
+        sig = (bound - a.v) / ta[-1]
         prev = (0.0, a.v)
+        known = [(0.0, a.X, a.tx)]
         for _ in range(12):
-            Zp = a.Z + sig * ta
-            r = self._correct(Zp, ta, sym, m, Ts, N, uref, fref, tol=1e-12)
+            r = self._correct(self._guess(known, ta, sig), ta, st, tol=1e-12)
             if r is None:
                 return None
-            Z, tn, Y, _ = r
-            if abs(Z[4] - bound) < 1e-13:
+            X = r[0]
+            known.append((sig, X, r[1]))
+            if abs(X[-1] - bound) < 1e-13:
                 break
             # secant on v(sigma)
-            slope = (Z[4] - prev[1]) / (sig - prev[0]) if sig != prev[0] else ta[4]
-            prev = (sig, Z[4])
-            sig += (bound - Z[4]) / slope
-        Z = Z.copy()
-        p = self._make_point(Z, tn, Y, sym, m, Ts, N)
-        return p
+            slope = (X[-1] - prev[1]) / (sig - prev[0]) if sig != prev[0] else ta[-1]
+            prev = (sig, X[-1])
+            sig += (bound - X[-1]) / slope
+        return self._point(*r[:4], st)
 
-    def _mesh(self, prev: Point, sym: bool):
+    def _mesh(self, prev: Point, sym: bool) -> SegmentMesh:
         """The mesh for the step from ``prev``: graded only if prev passes near r = 0."""
-        if prev.rmin > 2 * MESH_E2:
-            return mesh_steps(prev.orbit.T, sym, self.h)
-        return make_mesh(self.model.with_v(min(max(prev.v, 0.0), 1.0)), prev.orbit.u0,
-                         prev.orbit.T, sym, self.h)
+        tau = np.concatenate([[0.0], np.cumsum(prev.orbit.N)])
+        N = graded_mesh(prev.r_nodes, prev.orbit.T, sym, self.h, tau)
+        return segment_mesh(N, (prev.X.size - 2) // 3)
 
-    def _make_point_fast(self, Z, t, Y, sym, m, Ts, N) -> Point:
-        orb = Orbit(float(Z[4]), Z[:3].copy(), float(Z[3] * Ts), sym, m, N, Y.copy(),
-                    np.zeros(3), np.zeros(3))
-        return Point(orb, Z.copy(), t.copy(), bifurcation_tests(orb, t))
+
+def newton_step(model: GM, X, Xp, row, st: _Step, traj=None):
+    """One multiple-shooting Newton step (:func:`solver.gm.kernels.ms_newton_step`).
+
+    Returns:
+        (residual norm at X, Newton step, tangent with row . t = 1, monodromy); the
+        residual is -1 if the condensed system is singular. The states at the mesh nodes
+        go into ``traj`` if it has one row per node.
+    """
+    d = np.empty(X.size)
+    t = np.empty(X.size)
+    M = np.empty((3, 3))
+    res = kernels.ms_newton_step(X, Xp, row, st.Ts, st.k, st.sym, st.uref, st.fref,
+                                 st.mesh.dtau, st.mesh.bounds, model.law.code, model.law.params,
+                                 d, t, M, _NOTRAJ if traj is None else traj)
+    return res, d, t, M
 
 
 def bifurcation_tests(orb: Orbit, t) -> dict:
@@ -467,19 +604,6 @@ def _unit(x):
 def _null(J):
     _, _, vt = np.linalg.svd(J)
     return vt[-1]
-
-
-def _shoot_any_v(model: GM, u0, T, v, sym, m, N):
-    """Shooting map at any real v (the equations are defined for v outside [0, 1] too)."""
-    from solver.gm.orbits import TWO_PI
-    c = 0.5 if sym else 1.0
-    z = flow(model, u0, c * T, N, v=v)
-    u1 = z[0:3]
-    Y = z[3:12].reshape(3, 3)
-    Pu = MIRROR @ u0 if sym else np.asarray(u0, float)
-    G = u1 - Pu
-    G[2] -= TWO_PI * m
-    return G, Y, c * z[12:15], z[15:18]
 
 
 def eigvec_near(A: np.ndarray, target: float) -> np.ndarray:

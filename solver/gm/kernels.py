@@ -121,14 +121,36 @@ def _jac_row(kr, kph, r, cp, sp):
 
 
 @njit(**_JIT)
-def rhs(u, v, code, kp, f):
-    """Cartesian right-hand side f(u) into f."""
-    c = math.cos(u[2])
-    s = math.sin(u[2])
+def _rhs_cs(u, c, s, v, code, kp, f):
+    """Right-hand side f(u) into f, with c, s = cos, sin of u[2] given."""
     k = _curv(code, kp, u[0], u[1], u[2], c, s)[0]
     f[0] = c + v
     f[1] = s
     f[2] = k
+
+
+@njit(**_JIT)
+def rhs(u, v, code, kp, f):
+    """Cartesian right-hand side f(u) into f."""
+    _rhs_cs(u, math.cos(u[2]), math.sin(u[2]), v, code, kp, f)
+
+
+@njit(**_JIT)
+def _turn(c, s, th, d):
+    """The cosine and sine of th + d from c = cos(th), s = sin(th).
+
+    The RK4 stages differ from the step's start by small angles d, whose sine and cosine
+    are their Taylor series (error below 1e-17 for |d| < 0.25); this replaces three of
+    the four sin/cos pairs per step, which dominate the cost of a step. Larger angles
+    (never met with the meshes used) go to the library functions.
+    """
+    if abs(d) > 0.25:
+        return math.cos(th + d), math.sin(th + d)
+    d2 = d * d
+    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0)))))
+    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0
+                                                                                       * (1.0 - d2 / 132.0)))))
+    return c * cd - s * sd, s * cd + c * sd
 
 
 @njit(**_JIT)
@@ -155,14 +177,13 @@ NZ = 18
 
 
 @njit(**_JIT)
-def _var_rhs(z, T, v, code, kp, out):
+def _var_rhs(z, c, s, T, v, code, kp, out):
     """Right-hand side of the state and its sensitivities (kernel docstring).
 
-    The Jacobian has only four nonzero entries besides row 2 (-sin, cos in column 2), so
-    the products J W are written out: 5 columns times 5 multiply-adds.
+    ``c``, ``s`` are cos and sin of z[2]. The Jacobian has only four nonzero entries
+    besides row 2 (-sin, cos in column 2), so the products J W are written out: 5
+    columns times 5 multiply-adds.
     """
-    c = math.cos(z[2])
-    s = math.sin(z[2])
     k, kr, kph, r, cp, sp = _curv(code, kp, z[0], z[1], z[2], c, s)
     a, b = _jac_row(kr, kph, r, cp, sp)
     out[0] = T * (c + v)
@@ -197,16 +218,22 @@ def _var_steps(z, T, v, dtau, i0, i1, code, kp, traj, work):
     store = traj.shape[0] == dtau.size + 1
     for step in range(i0, i1):
         h = dtau[step]
-        _var_rhs(z, T, v, code, kp, k1)
+        th = z[2]
+        c = math.cos(th)
+        s = math.sin(th)
+        _var_rhs(z, c, s, T, v, code, kp, k1)
         for i in range(NZ):
             w[i] = z[i] + 0.5 * h * k1[i]
-        _var_rhs(w, T, v, code, kp, k2)
+        c2, s2 = _turn(c, s, th, 0.5 * h * k1[2])
+        _var_rhs(w, c2, s2, T, v, code, kp, k2)
         for i in range(NZ):
             w[i] = z[i] + 0.5 * h * k2[i]
-        _var_rhs(w, T, v, code, kp, k3)
+        c2, s2 = _turn(c, s, th, 0.5 * h * k2[2])
+        _var_rhs(w, c2, s2, T, v, code, kp, k3)
         for i in range(NZ):
             w[i] = z[i] + h * k3[i]
-        _var_rhs(w, T, v, code, kp, k4)
+        c2, s2 = _turn(c, s, th, h * k3[2])
+        _var_rhs(w, c2, s2, T, v, code, kp, k4)
         for i in range(NZ):
             z[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         if store:
@@ -293,16 +320,22 @@ def flow_segments(X, T, v, dtau, bounds, code, kp, traj):
 
 @njit(**_JIT)
 def _rk4_step(u, v, h, code, kp, k1, k2, k3, k4, w, out):
-    rhs(u, v, code, kp, k1)
+    th = u[2]
+    c = math.cos(th)
+    s = math.sin(th)
+    _rhs_cs(u, c, s, v, code, kp, k1)
     for i in range(3):
         w[i] = u[i] + 0.5 * h * k1[i]
-    rhs(w, v, code, kp, k2)
+    c2, s2 = _turn(c, s, th, 0.5 * h * k1[2])
+    _rhs_cs(w, c2, s2, v, code, kp, k2)
     for i in range(3):
         w[i] = u[i] + 0.5 * h * k2[i]
-    rhs(w, v, code, kp, k3)
+    c2, s2 = _turn(c, s, th, 0.5 * h * k2[2])
+    _rhs_cs(w, c2, s2, v, code, kp, k3)
     for i in range(3):
         w[i] = u[i] + h * k3[i]
-    rhs(w, v, code, kp, k4)
+    c2, s2 = _turn(c, s, th, h * k3[2])
+    _rhs_cs(w, c2, s2, v, code, kp, k4)
     for i in range(3):
         out[i] = u[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -378,3 +411,163 @@ def integrate(u0, v, h, nsteps, code, kp, ysec, events, traj):
         if store:
             traj[step + 1, :] = u
     return u, nev, sy, syy
+
+
+@njit(**_JIT)
+def _solve_small(A, b):
+    """Solve A x = b in place for a small dense system (Gaussian elimination, partial pivoting).
+
+    Returns False if a pivot vanishes (singular to working precision).
+    """
+    n = b.size
+    for c in range(n):
+        p = c
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if A[p, c] == 0.0:
+            return False
+        if p != c:
+            for j in range(n):
+                A[c, j], A[p, j] = A[p, j], A[c, j]
+            b[c], b[p] = b[p], b[c]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            if f != 0.0:
+                for j in range(c, n):
+                    A[r, j] -= f * A[c, j]
+                b[r] -= f * b[c]
+    for c in range(n - 1, -1, -1):
+        acc = b[c]
+        for j in range(c + 1, n):
+            acc -= A[c, j] * b[j]
+        b[c] = acc / A[c, c]
+    return True
+
+
+@njit(**_JIT)
+def ms_newton_step(X, Xp, w, Ts, k, sym, uref, fref, dtau, bounds, code, kp, out_d, out_t,
+                   out_M, traj):
+    """One Newton step of multiple shooting with pseudo-arclength, in one compiled call.
+
+    Unknowns X = (X_0, ..., X_{m-1}, T/Ts, v); equations (see
+    :mod:`solver.gm.continuation`): the matching and closing defects of the segments, the
+    phase condition fref . (X_0 - uref) = 0 and the arclength condition w . (X - Xp) = 0.
+    The bordered Jacobian is block bidiagonal; it is solved by condensation onto
+    (dX_0, dT, dv): dX_j = A_j dX_0 + C_j dp + r_j with A_{j+1} = Y_j A_j,
+    C_{j+1} = Y_j C_j + B_j, r_{j+1} = Y_j r_j + G_j, which leaves a 5x5 system whose first
+    block is A_m - P (A_m the monodromy). The same elimination with the right-hand side
+    (0, ..., 0, 1) gives the tangent (the null vector of the Jacobian, w . t = 1).
+
+    Writes the Newton step into out_d, the tangent into out_t and the monodromy A_m into
+    out_M, and with ``traj`` of dtau.size + 1 rows the states at the mesh nodes. Returns
+    the norm of the residual at X (defects and phase condition), or -1 when the condensed
+    system is singular.
+    """
+    m = bounds.size - 1
+    n = 3 * m
+    c = 0.5 if sym else 1.0
+    S = X[:n].reshape(m, 3)
+    T = X[n] * Ts
+    v = X[n + 1]
+    seg = flow_segments(S, c * T, v, dtau, bounds, code, kp, traj)
+    # residual G (m, 3)
+    G = np.empty((m, 3))
+    res2 = 0.0
+    for j in range(m):
+        for i in range(3):
+            if j < m - 1:
+                G[j, i] = seg[j, i] - S[j + 1, i]
+            else:
+                Pi = S[0, i] if (not sym or i == 0) else -S[0, i]
+                G[j, i] = seg[j, i] - Pi
+        if j == m - 1:
+            G[j, 2] -= 2.0 * math.pi * k
+        for i in range(3):
+            res2 += G[j, i] * G[j, i]
+    ph = 0.0
+    for i in range(3):
+        ph += fref[i] * (S[0, i] - uref[i])
+    res2 += ph * ph
+    arc = 0.0
+    for i in range(n + 2):
+        arc += w[i] * (X[i] - Xp[i])
+    # recursion for A_j (3x3), C_j (3x2), r_j (3), accumulating the arclength row
+    A = np.zeros((m + 1, 3, 3))
+    C = np.zeros((m + 1, 3, 2))
+    r = np.zeros((m + 1, 3))
+    for i in range(3):
+        A[0, i, i] = 1.0
+    wA = np.zeros(3)
+    wC = np.zeros(2)
+    wr = 0.0
+    for j in range(m):
+        # arclength contributions of segment j's start state
+        for i in range(3):
+            wi = w[3 * j + i]
+            if wi != 0.0:
+                for q in range(3):
+                    wA[q] += wi * A[j, i, q]
+                for q in range(2):
+                    wC[q] += wi * C[j, i, q]
+                wr += wi * r[j, i]
+        for i in range(3):
+            for q in range(3):
+                acc = 0.0
+                for l in range(3):
+                    acc += seg[j, 3 + 3 * i + l] * A[j, l, q]
+                A[j + 1, i, q] = acc
+            for q in range(2):
+                acc = 0.0
+                for l in range(3):
+                    acc += seg[j, 3 + 3 * i + l] * C[j, l, q]
+                C[j + 1, i, q] = acc
+            C[j + 1, i, 0] += c * seg[j, 12 + i] * Ts
+            C[j + 1, i, 1] += seg[j, 15 + i]
+            acc = 0.0
+            for l in range(3):
+                acc += seg[j, 3 + 3 * i + l] * r[j, l]
+            r[j + 1, i] = acc + G[j, i]
+    for i in range(3):
+        for q in range(3):
+            out_M[i, q] = A[m, i, q]
+    # the condensed 5x5 system, twice: Newton step and tangent
+    K = np.zeros((5, 5))
+    for i in range(3):
+        for q in range(3):
+            K[i, q] = A[m, i, q]
+        K[i, 3] = C[m, i, 0]
+        K[i, 4] = C[m, i, 1]
+    K[0, 0] -= 1.0
+    K[1, 1] -= -1.0 if sym else 1.0
+    K[2, 2] -= -1.0 if sym else 1.0
+    for q in range(3):
+        K[3, q] = fref[q]
+        K[4, q] = wA[q]
+    K[4, 3] = wC[0] + w[n]
+    K[4, 4] = wC[1] + w[n + 1]
+    K2 = K.copy()
+    b = np.empty(5)
+    for i in range(3):
+        b[i] = -r[m, i]
+    b[3] = -ph
+    b[4] = -arc - wr
+    bt = np.zeros(5)
+    bt[4] = 1.0
+    if not (_solve_small(K, b) and _solve_small(K2, bt)):
+        return -1.0
+    # back-substitution dX_j = A_j dX_0 + C_j dp (+ r_j for the Newton step)
+    for j in range(m):
+        for i in range(3):
+            dd = r[j, i] + C[j, i, 0] * b[3] + C[j, i, 1] * b[4]
+            tt = C[j, i, 0] * bt[3] + C[j, i, 1] * bt[4]
+            for q in range(3):
+                dd += A[j, i, q] * b[q]
+                tt += A[j, i, q] * bt[q]
+            out_d[3 * j + i] = dd
+            out_t[3 * j + i] = tt
+    out_d[n] = b[3]
+    out_d[n + 1] = b[4]
+    out_t[n] = bt[3]
+    out_t[n + 1] = bt[4]
+    return math.sqrt(res2)

@@ -40,6 +40,7 @@ TWO_PI = 2.0 * math.pi
 H_SETTLE = 0.02   #: RK4 step for transients (arc length, units R_c)
 H_SHOOT = 0.01    #: target RK4 step for the shooting mesh
 _NOTRAJ = np.empty((0, 3))
+_NOEVENTS = np.empty((0, 4))
 
 
 @dataclass
@@ -168,29 +169,45 @@ def make_mesh(model: GM, u0, T: float, sym: bool, h: float = H_SHOOT, traj=None)
         n = max(256, int(math.ceil(c * T / (0.5 * h))))
         traj = np.empty((n + 1, 3))
         kernels.integrate(np.asarray(u0, float), model.v, c * T / n, n, model.law.code,
-                          model.law.params, 0.0, np.empty((0, 4)), traj)
-    r = np.hypot(traj[:, 0], traj[:, 1])
+                          model.law.params, 0.0, _NOEVENTS, traj)
+    return graded_mesh(np.hypot(traj[:, 0], traj[:, 1]), T, sym, h)
+
+
+def graded_mesh(r: np.ndarray, T: float, sym: bool, h: float = H_SHOOT, tau=None):
+    """The mesh of :func:`make_mesh` from samples r(tau) of the distance to the axis.
+
+    Args:
+        r: distances at the nodes ``tau`` of the integrated stretch.
+        tau: the nodes, increasing from 0 to 1; default: uniform.
+    """
     if r.min() >= MESH_E2:
         return mesh_steps(T, sym, h)
+    c = 0.5 if sym else 1.0
     n = r.size - 1
-    tau = np.linspace(0.0, 1.0, n + 1)
     w = np.sqrt((r * r + MESH_E2 ** 2) / (r * r + MESH_E1 ** 2))  # 1/g
-    W = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) / n)])
+    if tau is None:
+        tau = np.linspace(0.0, 1.0, n + 1)
+        W = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) / n)])
+    else:
+        W = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * np.diff(tau))])
     N = max(64, int(math.ceil(W[-1] * c * T / h)))
     nodes = np.interp(np.linspace(0.0, W[-1], N + 1), W, tau)
     nodes[0], nodes[-1] = 0.0, 1.0
     return np.diff(nodes)
 
 
-def shoot(model: GM, u0, T: float, sym: bool, m: int, N, traj=None):
+def shoot(model: GM, u0, T: float, sym: bool, m: int, N, traj=None, v: float | None = None):
     """Evaluate the shooting map at (u0, T) on a fixed mesh (int N or array of steps).
+
+    ``v`` overrides the model's (the equations are defined for any real v, so that a
+    continuation predictor may step past v = 0 or 1).
 
     Returns:
         (G, Y, uT, uv): residual G = Phi_{cT}(u0) - P u0 - 2 pi m e_theta, the Jacobian
         dPhi/du0, and the derivatives with respect to the full period T and to v.
     """
     c = 0.5 if sym else 1.0
-    z = flow(model, u0, c * T, N, traj=traj)
+    z = flow(model, u0, c * T, N, v=v, traj=traj)
     u1 = z[0:3]
     Y = z[3:12].reshape(3, 3)
     uT = c * z[12:15]
@@ -201,14 +218,96 @@ def shoot(model: GM, u0, T: float, sym: bool, m: int, N, traj=None):
     return G, Y, uT, uv
 
 
+@dataclass(frozen=True)
+class SegmentMesh:
+    """A shooting mesh cut into segments at tau = j/m, for multiple shooting.
+
+    Attributes:
+        dtau: the RK4 steps in tau (summing to 1).
+        bounds: step index at which each segment starts, and dtau.size at the end (m + 1).
+    """
+
+    dtau: np.ndarray
+    bounds: np.ndarray
+
+    @property
+    def segments(self) -> int:
+        """Number of segments m."""
+        return self.bounds.size - 1
+
+
+def segment_mesh(N, m: int) -> SegmentMesh:
+    """Cut a shooting mesh (int N or array of steps) into ``m`` segments at tau = j/m.
+
+    The cuts are fixed in tau, not in steps, so that the segment start states of one
+    continuation point are a good guess for the next point, whose mesh may differ. A cut
+    that falls inside a step splits it (at most m - 1 steps; a uniform N divisible by m
+    is left as it is), so the discrete map differs from the uncut one only there.
+    """
+    if not isinstance(N, np.ndarray) and int(N) % m == 0:
+        n = int(N)
+        return SegmentMesh(np.full(n, 1.0 / n), np.arange(0, n + 1, n // m, dtype=np.int64))
+    dt = np.asarray(N, float) if isinstance(N, np.ndarray) else np.full(int(N), 1.0 / int(N))
+    nodes = np.concatenate([[0.0], np.cumsum(dt)])
+    nodes[-1] = 1.0
+    cuts = np.arange(1, m) / m
+    near = np.abs(nodes[np.clip(np.searchsorted(nodes, cuts), 0, nodes.size - 1)] - cuts)
+    keep = near > 1e-12 * max(1.0, 1.0 / dt.size)
+    nodes = np.union1d(nodes, cuts[keep])
+    # snap the nodes that already coincide with a cut onto it
+    j = np.searchsorted(nodes, cuts - 1e-12)
+    nodes[j] = cuts
+    bounds = np.concatenate([[0], j, [nodes.size - 1]]).astype(np.int64)
+    return SegmentMesh(np.diff(nodes), bounds)
+
+
+def shoot_segments(model: GM, X: np.ndarray, T: float, v: float, sym: bool, m: int,
+                   mesh: SegmentMesh, traj=None):
+    """The multiple-shooting map: segment j integrated from X[j] (one compiled call).
+
+    Returns:
+        (G, Y, uT, uv): matching defects G[j] = Phi_j(X[j]) - X[j+1] and closing defect
+        G[-1] = Phi(X[-1]) - P X[0] - 2 pi m e_theta, shape (segments, 3); the segment
+        Jacobians dPhi_j/dX[j] (segments, 3, 3); their derivatives with respect to the
+        full period T and to v (segments, 3).
+    """
+    c = 0.5 if sym else 1.0
+    tr = _NOTRAJ if traj is None else traj
+    z = kernels.flow_segments(np.ascontiguousarray(X, float), c * T, float(v), mesh.dtau,
+                              mesh.bounds, model.law.code, model.law.params, tr)
+    G = z[:, 0:3].copy()
+    G[:-1] -= X[1:]
+    G[-1] -= MIRROR @ X[0] if sym else X[0]
+    G[-1, 2] -= TWO_PI * m
+    return G, z[:, 3:12].reshape(-1, 3, 3), c * z[:, 12:15], z[:, 15:18]
+
+
 def mesh_steps(T: float, sym: bool, h: float = H_SHOOT) -> int:
     """RK4 steps for the integrated stretch (T or T/2) at target step h."""
     return max(64, int(math.ceil((0.5 if sym else 1.0) * T / h)))
 
 
+#: largest residual (closing defect of the orbit plus phase condition, in units of R_c and
+#: rad) with which a Newton solution is accepted; it is evaluated at the returned point
+RESIDUAL_TOL = 1e-9
+
+
+def newton_converged(small_step: bool, residual: float, residual_tol: float = RESIDUAL_TOL) -> bool:
+    """Convergence test shared by the GM Newton solvers (shooting and continuation).
+
+    A small Newton step alone is not enough: a wrong or badly scaled Jacobian gives small
+    steps far from a solution. The residual at the point that is returned must be small too.
+    """
+    return bool(small_step and residual <= residual_tol)
+
+
 def refine(model: GM, u0, T: float, sym: bool, m: int, *, h: float = H_SHOOT,
            tol: float = 1e-11, maxit: int = 25, N: int | None = None) -> Orbit:
     """Newton shooting for a periodic orbit at fixed v from a guess (u0, T).
+
+    Converged when a full Newton step is below ``tol`` (relative to max(1, T)), or the
+    residual is at round-off level after three steps, *and* the residual at the new point,
+    which is the one returned, is below :data:`RESIDUAL_TOL`.
 
     Raises:
         SolveError: Newton did not converge (with its residual and iterations).
@@ -221,12 +320,15 @@ def refine(model: GM, u0, T: float, sym: bool, m: int, *, h: float = H_SHOOT,
     fref = model.rhs(uref)
     fref /= np.linalg.norm(fref)
     res = np.inf
+    small = False  # the last step was a converged-size step
+    G, Y, uT, uv = shoot(model, u, T, sym, m, N)
     for it in range(1, maxit + 1):
-        G, Y, uT, uv = shoot(model, u, T, sym, m, N)
         F = np.concatenate([G, [fref @ (u - uref)]])
         res = float(np.linalg.norm(F))
         if not np.all(np.isfinite(F)):
             break
+        if newton_converged(small, res):
+            return Orbit(model.v, u, T, sym, m, N, Y, uT, uv, True, it - 1, res)
         A = np.zeros((4, 4))
         A[:3, :3] = Y - P
         A[:3, 3] = uT
@@ -241,17 +343,16 @@ def refine(model: GM, u0, T: float, sym: bool, m: int, *, h: float = H_SHOOT,
         T = T + lam * d[3]
         if T <= 0:
             break
-        # converged: a full Newton step below tol, or a residual at round-off level
-        # (orbits grazing r = 0 have an O(r^-1/2) Jacobian that stalls the step norm)
-        if lam == 1.0 and (np.linalg.norm(d) < tol * max(1.0, T) or (it >= 3 and res < 1e-12)):
-            if not fixed and isinstance(N, np.ndarray):
-                # graded mesh: re-grade on the converged orbit once, then finish on it
-                fixed = True
-                N = make_mesh(model, u, T, sym, h)
-                continue
-            G, Y, uT, uv = shoot(model, u, T, sym, m, N)
-            res = float(np.linalg.norm(G))
-            return Orbit(model.v, u, T, sym, m, N, Y, uT, uv, True, it, res)
+        # a full Newton step below tol, or a residual at round-off level (orbits grazing
+        # r = 0 have an O(r^-1/2) Jacobian that stalls the step norm); the residual at the
+        # new point decides at the next pass
+        small = lam == 1.0 and (np.linalg.norm(d) < tol * max(1.0, T) or (it >= 3 and res < 1e-12))
+        if small and not fixed and isinstance(N, np.ndarray):
+            # graded mesh: re-grade on the converged orbit once, then finish on it
+            fixed = True
+            small = False
+            N = make_mesh(model, u, T, sym, h)
+        G, Y, uT, uv = shoot(model, u, T, sym, m, N)
     raise SolveError(f"periodic orbit at v={model.v:g} not found by shooting", "newton_diverged",
                      res, it)
 
@@ -357,7 +458,9 @@ def detect_symmetry(model: GM, orb: Orbit, h: float = H_SHOOT, tol: float = 1e-1
         return None
     N = mesh_steps(orb.T, False, h)
     traj = np.empty((N + 1, 3))
-    shoot(model, orb.u0, orb.T, False, 0, N, traj)  # uniform: only looks for the image
+    # the state alone, uniform in s: only looks for the image
+    kernels.integrate(np.asarray(orb.u0, float), model.v, orb.T / N, N, model.law.code,
+                      model.law.params, 0.0, _NOEVENTS, traj)
     img = MIRROR @ orb.u0
     d = traj - img
     d[:, 2] = (d[:, 2] + math.pi) % TWO_PI - math.pi
@@ -455,7 +558,7 @@ def orbit_trajectory(model: GM, orb: Orbit, n_periods: int = 1, points_per_perio
         traj = np.empty((n + 1, 3))
         # the state alone (no variational equations) on a uniform RK4 mesh
         kernels.integrate(np.asarray(orb.u0, float), model.v, orb.T / N, n, model.law.code,
-                          model.law.params, 0.0, np.empty((0, 4)), traj)
+                          model.law.params, 0.0, _NOEVENTS, traj)
         return np.linspace(0.0, orb.T * n_periods, n + 1), traj
     per = np.concatenate([orb.N, orb.N]) / 2 if orb.sym else orb.N
     dtau = np.tile(per, n_periods) / n_periods
@@ -476,8 +579,11 @@ def name_orbit(model: GM, orb: Orbit | None, points_per_period: int = 600,
     from solver.gm import patterns
     if orb is None:
         return "straight", None
-    s, traj = orbit_trajectory(model, orb, 3, points_per_period)
-    sig = patterns.signature(s, traj, model.v, orb.T, orb.sym, 3, crossings)
+    # the crossings are counted on the middle one of three periods; everything else is
+    # read off the first period, which is all that is integrated without them
+    n = 3 if crossings else 1
+    s, traj = orbit_trajectory(model, orb, n, points_per_period)
+    sig = patterns.signature(s, traj, model.v, orb.T, orb.sym, n, crossings)
     return patterns.classify(sig, model.v), sig
 
 

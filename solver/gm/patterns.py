@@ -87,25 +87,50 @@ def _count_intersections(px, py, i0, i1):
     return count
 
 
+@njit(cache=True)
+def _period_features(traj, n):
+    """(winding, amplitude, loops, oscillations, r_min) from the samples 0..n of one period."""
+    two_pi = 2.0 * math.pi
+    w = round((traj[n, 2] - traj[0, 2]) / two_pi)
+    ymin = traj[0, 1]
+    ymax = traj[0, 1]
+    rmin = math.hypot(traj[0, 0], traj[0, 1])
+    loops = 0
+    osc = 0
+    lap = math.floor(traj[0, 2] / two_pi)
+    sn = math.sin(traj[0, 2])
+    for i in range(1, n + 1):
+        y = traj[i, 1]
+        ymin = min(ymin, y)
+        ymax = max(ymax, y)
+        rmin = min(rmin, math.hypot(traj[i, 0], y))
+        lap_i = math.floor(traj[i, 2] / two_pi)
+        if lap_i != lap:
+            loops += 1
+        lap = lap_i
+        sn_i = math.sin(traj[i, 2])
+        if sn > 0.0 and sn_i <= 0.0:
+            osc += 1
+        sn = sn_i
+    return int(w), 0.5 * (ymax - ymin), loops, osc, rmin
+
+
 def signature(s: np.ndarray, traj: np.ndarray, v: float, T: float, symmetric: bool,
               n_periods: int, crossings: bool = True) -> Signature:
-    """Features of an orbit sampled over ``n_periods`` (>= 3) full periods from s = 0."""
+    """Features of an orbit sampled over ``n_periods`` full periods from s = 0.
+
+    The crossings need three periods (they are counted on the middle one); the other
+    features come from the first period, so one is enough when ``crossings`` is False.
+    """
     n = (traj.shape[0] - 1) // n_periods  # samples per period
-    th = traj[:, 2]
-    w = int(round((th[n] - th[0]) / (2 * math.pi)))
-    y = traj[:n + 1, 1]
-    amp = 0.5 * float(np.max(y) - np.min(y))
-    # trace at the final time: q = r(s) - v s e_x (+ constant)
-    qx = traj[:, 0] - v * s
-    qy = traj[:, 1]
-    mid = n * (n_periods // 2)
-    crossings = int(_count_intersections(qx, qy, mid, mid + n)) if (crossings and amp > 1e-6) else -1
-    lap = np.floor(th[:n + 1] / (2 * math.pi))
-    loops = int(np.sum(lap[1:] != lap[:-1]))
-    sn = np.sin(th[:n + 1])
-    osc = int(np.sum((sn[:-1] > 0) & (sn[1:] <= 0)))
-    rmin = float(np.min(np.hypot(traj[:n + 1, 0], traj[:n + 1, 1])))
-    return Signature(w, bool(symmetric), loops, osc, amp, crossings, rmin)
+    w, amp, loops, osc, rmin = _period_features(np.ascontiguousarray(traj[:, :3]), n)
+    ncross = -1
+    if crossings and amp > 1e-6:
+        # trace at the final time: q = r(s) - v s e_x (+ constant)
+        mid = n * (n_periods // 2)
+        ncross = int(_count_intersections(traj[:, 0] - v * s, np.ascontiguousarray(traj[:, 1]),
+                                          mid, mid + n))
+    return Signature(w, bool(symmetric), loops, osc, float(amp), ncross, float(rmin))
 
 
 def classify(sig: Signature, v: float) -> str:

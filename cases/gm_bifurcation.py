@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import Range, as_dict, param
 
 
@@ -35,6 +36,7 @@ class GMBifurcationParams(LawParams):
     plots: bool = param(True, "write the PNG picture")
 
 
+@interruptible
 def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
     """Continue all branches, locate bifurcations, write the results."""
     from solver.gm.analysis import diagram

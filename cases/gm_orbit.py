@@ -21,6 +21,7 @@ import numpy as np
 
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
 
 
@@ -53,6 +54,7 @@ def check(p: GMOrbitParams) -> None:
             raise ParameterError(f"--{name.replace('_', '-')} must be a finite number below 1e6 in modulus, got {x!r}")
 
 
+@interruptible
 def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
     """Find, refine and write the attracting orbit at v."""
     from solver.gm.analysis import START

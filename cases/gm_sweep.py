@@ -19,6 +19,7 @@ import numpy as np
 
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, param
 
 
@@ -74,6 +75,7 @@ def _load_state(path, p) -> dict:
     return st
 
 
+@interruptible
 def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     """Sweep up, then down from the last state, and write the results.
 

@@ -28,6 +28,8 @@ import numpy as np
 from solver.errors import SolveError
 from solver.gm.continuation import Branch, Continuation, switch_start
 from solver.gm.curvature import CurvatureLaw, seed_law
+from solver.gm.interrupt import check as check_interrupt
+from solver.gm.interrupt import interruptible
 from solver.gm.model import GM
 from solver.gm.orbits import H_SHOOT, Orbit, find_orbit, name_orbit
 
@@ -68,6 +70,7 @@ class SweepRecord:
                     s_settle=self.s_settle)
 
 
+@interruptible
 def sweep(vs: Sequence[float], law: CurvatureLaw | None = None, u_start=None, *,
           h: float = H_SHOOT, kick: float = 1e-6, s_max: float = 6000.0,
           progress: Callable[[], None] | None = None,
@@ -84,6 +87,7 @@ def sweep(vs: Sequence[float], law: CurvatureLaw | None = None, u_start=None, *,
     u = np.array(START if u_start is None else u_start, float)
     out = []
     for v in vs:
+        check_interrupt()
         model = GM(float(v), law)
         try:
             orb, st = find_orbit(model, u, h=h, s_max=s_max)
@@ -138,18 +142,42 @@ class Diagram:
 def _on_branch(orb: Orbit, br: Branch, rtol: float = 1e-3) -> bool:
     """Whether an orbit lies on a continued branch (same formulation, same period at its v).
 
-    The period is interpolated linearly between the branch points that bracket v; the
-    tolerance allows for the interpolation error (a quarter of the period jump).
+    Between consecutive points the branch is interpolated by cubic Hermite polynomials in
+    the arclength, v(s) and T(s), from the values and tangents at both ends: exact to the
+    fourth order in the step, also where the branch turns at a fold (where an
+    interpolation in v fails). The orbit lies on the branch when the interpolated period
+    at its v agrees with its own to ``rtol`` (plus a twentieth of the period change over
+    the step, for the interpolation error).
     """
     if br.sym != orb.sym or (not orb.sym and abs(br.m) != abs(orb.m)):
         return False
-    pts = br.points
-    for a, b in zip(pts[:-1], pts[1:]):
-        lo, hi = sorted((a.v, b.v))
-        if lo - 1e-12 <= orb.v <= hi + 1e-12:
-            w = 0.0 if hi == lo else (orb.v - a.v) / (b.v - a.v)
-            T = a.orbit.T + w * (b.orbit.T - a.orbit.T)
-            if abs(T - orb.T) < rtol * orb.T + 0.25 * abs(b.orbit.T - a.orbit.T):
+    return any(_on_segment(orb, a, b, rtol) for a, b in zip(br.points[:-1], br.points[1:]))
+
+
+def _on_segment(orb: Orbit, a, b, rtol: float) -> bool:
+    dZ = b.Z - a.Z
+    L = float(np.linalg.norm(dZ))
+    lo, hi = sorted((a.v, b.v))
+    if L == 0.0:
+        return False
+    # tangents oriented from a to b, scaled to the chord parameter s in [0, 1]
+    ta = a.t * (L if a.t @ dZ >= 0 else -L)
+    tb = b.t * (L if b.t @ dZ >= 0 else -L)
+    Ts = a.orbit.T / a.Z[3]
+
+    def cubic(f0, f1, d0, d1):
+        # coefficients (highest first) of the Hermite cubic on [0, 1]
+        return np.array([2 * (f0 - f1) + d0 + d1, 3 * (f1 - f0) - 2 * d0 - d1, d0, f0])
+
+    pv = cubic(a.v, b.v, ta[4], tb[4])
+    pT = cubic(a.Z[3], b.Z[3], ta[3], tb[3]) * Ts
+    if not (lo - 0.1 * (hi - lo) - 1e-12 <= orb.v <= hi + 0.1 * (hi - lo) + 1e-12):
+        return False
+    roots = np.roots(pv - np.array([0.0, 0.0, 0.0, orb.v]))
+    tol = rtol * orb.T + 0.05 * abs(b.orbit.T - a.orbit.T)
+    for x in roots:
+        if abs(x.imag) < 1e-9 and -1e-9 <= x.real <= 1 + 1e-9:
+            if abs(np.polyval(pT, x.real) - orb.T) < tol:
                 return True
     return False
 
@@ -164,6 +192,7 @@ def _branch_name(br: Branch, taken: set) -> str:
     return name
 
 
+@interruptible
 def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
             sweep_step: float = 0.05, h: float = H_SHOOT, max_depth: int = 1,
             progress: Callable[[], None] | None = None, cont_kw: dict | None = None,

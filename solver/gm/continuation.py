@@ -62,6 +62,8 @@ import numpy as np
 
 from solver.gm import kernels
 from solver.gm import orbits as _orbits
+from solver.gm.interrupt import check as check_interrupt
+from solver.gm.interrupt import interruptible
 from solver.gm.model import GM, MIRROR
 from solver.gm.orbits import (
     H_SHOOT,
@@ -353,6 +355,7 @@ class Continuation:
         t0 /= self._norm(t0)
         return self._point(X0, t0, M, np.hypot(traj[:, 0], traj[:, 1]), st), st
 
+    @interruptible
     def run(self, orb: Orbit, name: str, *, direction: int = 1, tangent0=None,
             progress: Callable[[], None] | None = None, origin: str = "",
             stop_at_branch_point: bool = True) -> Branch:
@@ -390,6 +393,7 @@ class Continuation:
         stall = 0
         kappa = None  # curvature vector of the branch, from the last two tangents
         for _ in range(self.max_points):
+            check_interrupt()
             uref = prev.orbit.u0.copy()
             fref = _unit(self.model.with_v(min(max(prev.v, 0.0), 1.0)).rhs(uref))
             st = _Step(sym, k, Ts, self._mesh(prev, sym), uref, fref)

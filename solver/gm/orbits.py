@@ -32,6 +32,8 @@ import numpy as np
 
 from solver.errors import SolveError
 from solver.gm import kernels
+from solver.gm.interrupt import check as check_interrupt
+from solver.gm.interrupt import interruptible
 from solver.gm.model import GM, MIRROR
 
 log = logging.getLogger(__name__)
@@ -323,6 +325,7 @@ def refine(model: GM, u0, T: float, sym: bool, m: int, *, h: float = H_SHOOT,
     small = False  # the last step was a converged-size step
     G, Y, uT, uv = shoot(model, u, T, sym, m, N)
     for it in range(1, maxit + 1):
+        check_interrupt()
         F = np.concatenate([G, [fref @ (u - uref)]])
         res = float(np.linalg.norm(F))
         if not np.all(np.isfinite(F)):
@@ -391,6 +394,7 @@ def settle(model: GM, u0, *, s_chunk: float = 120.0, s_max: float = 4000.0,
     s_done = 0.0
     best = np.inf
     while s_done < s_max:
+        check_interrupt()
         u, nev, sy, syy = kernels.integrate(u, model.v, h, n, model.law.code, model.law.params,
                                             ysec, events, _NOTRAJ)
         s_done += n * h
@@ -480,6 +484,7 @@ def detect_symmetry(model: GM, orb: Orbit, h: float = H_SHOOT, tol: float = 1e-1
     return so
 
 
+@interruptible
 def find_orbit(model: GM, u_start, *, symmetric: bool | None = None, h: float = H_SHOOT,
                settle_kw: dict | None = None, tol: float = 1e-11, loose: float = 2e-3,
                s_max: float = 6000.0):

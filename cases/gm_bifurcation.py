@@ -13,7 +13,8 @@ a sweep never enters (the W-pattern) are found.
 Writes ``bifurcations.json`` (a list of {type, v, branch, period, multipliers}),
 ``branches.csv`` (all branches: branch, v, period, amplitude, multipliers, stable,
 pattern), ``branches/<name>.csv``, ``summary.json`` (stable intervals of each branch,
-seeds, timings) and ``bifurcation_diagram.png``.
+seeds, timings: ``wall_time_s`` and its parts ``timings_s`` = {seeds, continuation}) and
+``bifurcation_diagram.png``.
 """
 from __future__ import annotations
 
@@ -73,7 +74,8 @@ def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
                                   stable_intervals=b.stable_intervals(), origin=b.origin,
                                   found_by=sorted(b.found_by), ends=b.ends) for b in dg.branches],
                    bifurcations=[b.as_dict() for b in bifs], seeds=dg.seeds,
-                   corrections=dg.corrections, wall_time_s=wall)
+                   corrections=dg.corrections, wall_time_s=wall,
+                   timings_s=dg.timings)
     write_json(ctx.out / "summary.json", summary)
     write_json(ctx.out / "params.json", as_dict(p))
     if p.plots:

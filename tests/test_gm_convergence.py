@@ -157,3 +157,36 @@ def test_sigint_during_gm_sweep_exits_130_without_results(tmp_path):
         assert p.returncode == 130, (delay, err)
         assert "interrupted; no results written" in err and "Traceback" not in err, err
         assert not out.exists()
+
+
+@pytest.mark.slow
+def test_kernels_compile_and_cache_without_a_writable_checkout_or_home(tmp_path):
+    # a checkout whose __pycache__ cannot be created (a file of that name stands in for a
+    # read-only tree: the tests run as root, for whom permissions do not stop a write) and
+    # a home that cannot be written: numba would find no cache and fail at import; the
+    # kernels go to the temporary directory instead, and a second process loads them
+    import os
+    import shutil
+    src = tmp_path / "checkout"
+    for d in ("solver", "cases"):
+        shutil.copytree(ROOT / d, src / d, ignore=shutil.ignore_patterns("__pycache__"))
+    (src / "solver" / "gm" / "__pycache__").write_text("not a folder")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, HOME="/proc/no-home", XDG_CACHE_HOME="/proc/no-home", TMPDIR=str(tmp))
+    env.pop("NUMBA_CACHE_DIR", None)
+    code = ("import time; t = time.perf_counter(); from solver.gm.orbits import find_orbit; "
+            "from solver.gm.model import GM; o, _ = find_orbit(GM(0.3), [1.0, 0.05, 1.5708]); "
+            "print(o.T, time.perf_counter() - t)")
+    runs = []
+    for _ in range(2):
+        p = subprocess.run([sys.executable, "-c", code], cwd=src, env=env, capture_output=True,
+                           text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        runs.append([float(x) for x in p.stdout.split()])
+    assert runs[0][0] == runs[1][0]
+    cache = tmp / f"threads-numba-{os.getuid()}"
+    assert any(cache.rglob("*.nbi")), "nothing cached"
+    # the second process loads the kernels instead of compiling them (compiling takes
+    # seconds; loading and the orbit a fraction of a second)
+    assert runs[1][1] < 0.5 * runs[0][1], runs

@@ -27,21 +27,25 @@ import math
 import numpy as np
 from numba import njit
 
-_JIT = dict(cache=True, nogil=True, fastmath=False)
+from solver.gm.jit import JIT as _JIT
 
 
 @njit(**_JIT)
-def _seed3(b, r, c, s):
-    """The seed's law and its partials at (r, phi) given c = cos(phi), s = sin(phi)."""
-    d = 1.0 - b * c
-    A = b * b * c / d
-    Ap = -b * b * s / (d * d)
+def _seed3(b, r, ir, c, s):
+    """The seed's law and its partials at (r, phi) given c = cos(phi), s = sin(phi).
+
+    ``ir`` is 1/r (0 at r = 0). Two divisions only (1/r, 1/(1 - b cos phi)): the
+    integrators spend most of their time on this chain of dependent operations.
+    """
+    idd = 1.0 / (1.0 - b * c)
+    A = b * b * c * idd
+    Ap = -b * b * s * idd * idd
     sr = math.sqrt(r)
-    k = sr * (1.0 + A * r) * s
-    kr = 0.0
-    if r > 0.0:
-        kr = (1.0 + A * r) * s / (2.0 * sr) + sr * A * s
-    kph = sr * (Ap * r * s + (1.0 + A * r) * c)
+    g = 1.0 + A * r
+    k = sr * g * s
+    # d/dr of sqrt(r) g: g/(2 sqrt r) = g sqrt(r)/(2 r); 0 at r = 0 (ir = 0)
+    kr = (0.5 * g * ir + A) * sr * s
+    kph = sr * (Ap * r * s + g * c)
     return k, kr, kph
 
 
@@ -49,7 +53,7 @@ def _seed3(b, r, c, s):
 def kappa3(code, kp, r, phi):
     """kappa(r, phi) and its partials (dkappa/dr, dkappa/dphi); dkappa/dr = 0 at r = 0."""
     if code == 0:
-        return _seed3(kp[0], r, math.cos(phi), math.sin(phi))
+        return _seed3(kp[0], r, 1.0 / r if r > 0.0 else 0.0, math.cos(phi), math.sin(phi))
     ne = int(kp[0])
     nf = int(kp[1])
     ia = 2 + ne
@@ -90,34 +94,34 @@ def kappa_array(code, kp, r, phi, out):
 def _curv(code, kp, x, y, th, c, s):
     """kappa, dkappa/dr, dkappa/dphi at the state (x, y, theta), c = cos(theta), s = sin(theta).
 
-    Also returns r and (cos psi, sin psi) = (x, y)/r. For the seed's law cos(phi) and
-    sin(phi) follow from the angle-difference formulas, so that no atan2 and no second
-    sine/cosine pair is evaluated (the hot path of every integrator); at r = 0 the law
-    and its partials vanish whatever psi is, and psi = 0 is taken.
+    Also returns 1/r (0 at r = 0) and (cos psi, sin psi) = (x, y)/r. For the seed's law
+    cos(phi) and sin(phi) follow from the angle-difference formulas, so that no atan2 and
+    no second sine/cosine pair is evaluated (the hot path of every integrator); at r = 0
+    the law and its partials vanish whatever psi is, and psi = 0 is taken.
     """
     r = math.sqrt(x * x + y * y)
+    ir = 0.0
     cp = 1.0
     sp = 0.0
     if r > 0.0:
-        cp = x / r
-        sp = y / r
+        ir = 1.0 / r
+        cp = x * ir
+        sp = y * ir
     if code == 0:
-        k, kr, kph = _seed3(kp[0], r, c * cp + s * sp, s * cp - c * sp)
+        k, kr, kph = _seed3(kp[0], r, ir, c * cp + s * sp, s * cp - c * sp)
     else:
         k, kr, kph = kappa3(code, kp, r, th - math.atan2(y, x))
-    return k, kr, kph, r, cp, sp
+    return k, kr, kph, ir, cp, sp
 
 
 @njit(**_JIT)
-def _jac_row(kr, kph, r, cp, sp):
-    """dkappa/dx, dkappa/dy from the polar partials (cp, sp = cos psi, sin psi).
+def _jac_row(kr, kph, ir, cp, sp):
+    """dkappa/dx, dkappa/dy from the polar partials (cp, sp = cos psi, sin psi, ir = 1/r).
 
     With phi = theta - atan2(y, x): dphi/dx = sin(psi)/r, dphi/dy = -cos(psi)/r. At r = 0
-    both are taken as 0, like dkappa/dr (the Jacobian is O(r^-1/2) there, see above).
+    (ir = 0) both are taken as 0, like dkappa/dr (the Jacobian is O(r^-1/2) there).
     """
-    if r > 0.0:
-        return kr * cp + kph * sp / r, kr * sp - kph * cp / r
-    return 0.0, 0.0
+    return kr * cp + kph * sp * ir, kr * sp - kph * cp * ir
 
 
 @njit(**_JIT)
@@ -146,10 +150,13 @@ def _turn(c, s, th, d):
     """
     if abs(d) > 0.25:
         return math.cos(th + d), math.sin(th + d)
+    # Horner in d^2 with the Taylor coefficients (products only: a division by a
+    # constant is not turned into a product by the compiler, and costs as much as sin)
     d2 = d * d
-    sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0 * (1.0 - d2 / 110.0)))))
-    cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0
-                                                                                       * (1.0 - d2 / 132.0)))))
+    sd = d * (1.0 + d2 * (-1.6666666666666666e-01 + d2 * (8.3333333333333333e-03 + d2 * (
+        -1.9841269841269841e-04 + d2 * (2.7557319223985891e-06 + d2 * -2.5052108385441719e-08)))))
+    cd = 1.0 + d2 * (-0.5 + d2 * (4.1666666666666667e-02 + d2 * (-1.3888888888888889e-03 + d2 * (
+        2.4801587301587302e-05 + d2 * (-2.7557319223985891e-07 + d2 * 2.0876756987868099e-09)))))
     return c * cd - s * sd, s * cd + c * sd
 
 
@@ -158,7 +165,7 @@ def rhs_jac(u, v, code, kp, f, J):
     """Right-hand side and its Jacobian (J[i, j] = df_i/du_j)."""
     c = math.cos(u[2])
     s = math.sin(u[2])
-    k, kr, kph, r, cp, sp = _curv(code, kp, u[0], u[1], u[2], c, s)
+    k, kr, kph, ir, cp, sp = _curv(code, kp, u[0], u[1], u[2], c, s)
     f[0] = c + v
     f[1] = s
     f[2] = k
@@ -167,7 +174,7 @@ def rhs_jac(u, v, code, kp, f, J):
             J[i, j] = 0.0
     J[0, 2] = -s
     J[1, 2] = c
-    J[2, 0], J[2, 1] = _jac_row(kr, kph, r, cp, sp)
+    J[2, 0], J[2, 1] = _jac_row(kr, kph, ir, cp, sp)
     J[2, 2] = kph
 
 
@@ -184,8 +191,8 @@ def _var_rhs(z, c, s, T, v, code, kp, out):
     besides row 2 (-sin, cos in column 2), so the products J W are written out: 5
     columns times 5 multiply-adds.
     """
-    k, kr, kph, r, cp, sp = _curv(code, kp, z[0], z[1], z[2], c, s)
-    a, b = _jac_row(kr, kph, r, cp, sp)
+    k, kr, kph, ir, cp, sp = _curv(code, kp, z[0], z[1], z[2], c, s)
+    a, b = _jac_row(kr, kph, ir, cp, sp)
     out[0] = T * (c + v)
     out[1] = T * s
     out[2] = T * k

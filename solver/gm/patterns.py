@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from solver.gm.jit import JIT as _JIT
+
 PATTERNS = ("steady_coiling", "translated_coiling", "alternating_loops", "W_pattern",
             "meanders", "straight")
 
@@ -63,7 +65,7 @@ class Signature:
                     crossings=self.crossings, rmin=self.rmin)
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _count_intersections(px, py, i0, i1):
     """Intersections of segments i in [i0, i1) with later, non-adjacent segments j > i + 1."""
     n = px.size - 1
@@ -87,7 +89,7 @@ def _count_intersections(px, py, i0, i1):
     return count
 
 
-@njit(cache=True)
+@njit(**_JIT)
 def _period_features(traj, n):
     """(winding, amplitude, loops, oscillations, r_min) from the samples 0..n of one period."""
     two_pi = 2.0 * math.pi

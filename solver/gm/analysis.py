@@ -155,9 +155,12 @@ def _on_branch(orb: Orbit, br: Branch, rtol: float = 1e-3) -> bool:
 
 
 def _on_segment(orb: Orbit, a, b, rtol: float) -> bool:
+    lo, hi = sorted((a.v, b.v))
+    # a fold inside the step lets v(s) pass its ends a little (a tenth of the step)
+    if not (lo - 0.1 * (hi - lo) - 1e-12 <= orb.v <= hi + 0.1 * (hi - lo) + 1e-12):
+        return False
     dZ = b.Z - a.Z
     L = float(np.linalg.norm(dZ))
-    lo, hi = sorted((a.v, b.v))
     if L == 0.0:
         return False
     # tangents oriented from a to b, scaled to the chord parameter s in [0, 1]
@@ -171,8 +174,6 @@ def _on_segment(orb: Orbit, a, b, rtol: float) -> bool:
 
     pv = cubic(a.v, b.v, ta[4], tb[4])
     pT = cubic(a.Z[3], b.Z[3], ta[3], tb[3]) * Ts
-    if not (lo - 0.1 * (hi - lo) - 1e-12 <= orb.v <= hi + 0.1 * (hi - lo) + 1e-12):
-        return False
     roots = np.roots(pv - np.array([0.0, 0.0, 0.0, orb.v]))
     tol = rtol * orb.T + 0.05 * abs(b.orbit.T - a.orbit.T)
     for x in roots:
@@ -220,12 +221,14 @@ def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
             seeds.append((rec.orbit, rec.pattern, "sweep"))
     if multistart:
         for v in seed_vs:
+            found = []  # attractors at this v: most starts reach one already refined
             for u in _multistart_states():
                 try:
-                    orb, _ = find_orbit(GM(v, law), u, h=h, s_max=1500.0)
+                    orb, _ = find_orbit(GM(v, law), u, h=h, s_max=1500.0, known=found)
                 except SolveError:
                     continue
-                if orb is not None:
+                if orb is not None and all(orb is not o for o in found):
+                    found.append(orb)
                     seeds.append((orb, name_orbit(GM(v, law), orb, crossings=False)[0], "multistart"))
     if progress:
         progress()

@@ -487,7 +487,7 @@ def detect_symmetry(model: GM, orb: Orbit, h: float = H_SHOOT, tol: float = 1e-1
 @interruptible
 def find_orbit(model: GM, u_start, *, symmetric: bool | None = None, h: float = H_SHOOT,
                settle_kw: dict | None = None, tol: float = 1e-11, loose: float = 2e-3,
-               s_max: float = 6000.0):
+               s_max: float = 6000.0, known=()):
     """Settle from ``u_start`` onto an attracting orbit and refine it.
 
     Integration stops as soon as the section crossings repeat to ``loose``; Newton then
@@ -497,6 +497,10 @@ def find_orbit(model: GM, u_start, *, symmetric: bool | None = None, h: float = 
 
     Args:
         symmetric: force (True/False) or detect (None) the symmetric formulation.
+        known: attracting orbits already found at this v. A settled orbit with the same
+            number of turns and the same period to 1e-5 is one of them (settled periods
+            agree with refined ones to 1e-7 or better), which is returned without refining
+            it again (multi-start searches, whose starts mostly reach the same attractors).
 
     Returns:
         (Orbit, Settled). For the straight pattern (v = 1) the Orbit is None.
@@ -517,6 +521,11 @@ def find_orbit(model: GM, u_start, *, symmetric: bool | None = None, h: float = 
         u = st.state
         if st.n_cross == 0:
             return None, st
+        same = [o for o in known if o.stable and abs(st.w) == abs(o.winding)
+                and abs(st.T - o.T) <= 1e-5 * o.T]
+        if same:
+            st.s_settle = s_used
+            return same[0], st
         try:
             orb = refine(model, st.u0, st.T, False, st.w, h=h, tol=tol)
         except SolveError as e:

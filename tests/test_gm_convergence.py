@@ -94,6 +94,20 @@ def test_continuation_corrector_rejects_small_steps_with_a_large_residual(coil, 
         assert np.linalg.norm(G) <= O.RESIDUAL_TOL
 
 
+def test_branch_start_must_solve_the_equations(coil):
+    # a branch switched to at a bifurcation starts on the located point, without a
+    # Newton correction (it is singular there): a start that does not solve the
+    # equations on the new mesh is refused, not continued
+    import dataclasses
+    off = dataclasses.replace(coil, u0=coil.u0 + np.array([0.0, 1e-3, 0.0]))
+    cont = C.Continuation(GM(0.2), classify=False)
+    with pytest.raises(SolveError, match="does not solve"):
+        cont.run(off, "off", tangent0=[0.0, 1.0, 0.0, 0.0, 0.0])
+    # a seed is corrected at its v on the continuation mesh: 1e-3 off is no problem
+    br = cont.run(off, "seed")
+    assert any(p.v == 0.2 for p in br.points) and len(br.points) > 3
+
+
 @pytest.mark.parametrize("m", [1, 3, 7])
 def test_multiple_shooting_is_single_shooting_on_the_same_mesh(coil, m):
     # the segments integrate the same RK4 steps: the residual of the converged orbit stays

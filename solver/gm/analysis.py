@@ -244,7 +244,11 @@ def diagram(law: CurvatureLaw | None = None, *, seed_vs=(0.15, 0.45, 0.6, 0.8),
         if hit:
             hit[0].found_by.add(how)
             continue
-        br = cont.run(orb, pattern, origin=f"{how} seed at v={orb.v:.3g}")
+        try:
+            br = cont.run(orb, pattern, origin=f"{how} seed at v={orb.v:.3g}")
+        except SolveError as e:
+            log.warning("continuation from the %s seed at v=%.3g failed: %s", how, orb.v, e)
+            continue
         br.found_by = {how}
         br.name = _branch_name(br, taken)
         _rename(br)

@@ -60,6 +60,7 @@ from dataclasses import KW_ONLY, dataclass, field
 
 import numpy as np
 
+from solver.errors import SolveError
 from solver.gm import kernels
 from solver.gm import orbits as _orbits
 from solver.gm.interrupt import check as check_interrupt
@@ -78,6 +79,11 @@ from solver.gm.orbits import (
 )
 
 log = logging.getLogger(__name__)
+
+#: largest residual of a branch switched to at a bifurcation point on the new branch's
+#: mesh (the located point solves the parent's equations; the two discretisations differ
+#: by the RK4 error, ~1e-10)
+START_TOL = 1e-6
 _NOTRAJ = np.empty((0, 3))
 
 TYPES = ("fold", "period_doubling", "torus", "symmetry_breaking")
@@ -329,7 +335,17 @@ class Continuation:
 
     # -- one branch ----------------------------------------------------------------
     def _start(self, orb: Orbit, tangent0):
-        """The first point: segment states integrated from the orbit, and the tangent."""
+        """The first point: segment states integrated from the orbit, and the tangent.
+
+        A seed (no ``tangent0``) is corrected at its v on the branch's own mesh (Newton
+        with v fixed), which also gives the tangent. A branch switched to at a
+        bifurcation starts on the located point, where that Newton is singular (two
+        branches cross): its residual on the new mesh must be below ``START_TOL``, and
+        ``tangent0`` is carried through the segments by their Jacobians.
+
+        Raises:
+            SolveError: the start does not solve the equations on the continuation mesh.
+        """
         model = self.model.with_v(orb.v)
         m = max(1, int(round((0.5 if orb.sym else 1.0) * orb.T / self.segment_length)))
         mesh = segment_mesh(make_mesh(model, orb.u0, orb.T, orb.sym, self.h), m)
@@ -340,8 +356,18 @@ class Continuation:
         X0 = np.concatenate([S.ravel(), [1.0, orb.v]])
         st = _Step(orb.sym, orb.m, orb.T, mesh, orb.u0.copy(), _unit(model.rhs(orb.u0)))
         F, J, M = self._F(X0, st)
+        r = np.hypot(traj[:, 0], traj[:, 1])
         if tangent0 is None:
-            t0 = _null(J)
+            e_v = np.zeros(X0.size)
+            e_v[-1] = 1.0
+            res = self._correct(X0, e_v, st)
+            if res is None:
+                raise SolveError(f"the seed orbit at v={orb.v:g} does not converge on the continuation "
+                                 "mesh", "start_not_converged", float(np.linalg.norm(F)), 0)
+            X0, t0, M, r, _ = res
+        elif np.linalg.norm(F) > START_TOL:
+            raise SolveError(f"the branch start at v={orb.v:g} does not solve the equations on the "
+                             "continuation mesh", "start_not_converged", float(np.linalg.norm(F)), 0)
         else:
             # propagate (du0, dT/T_s, dv) through the linearised segments
             t5 = np.asarray(tangent0, float)
@@ -352,8 +378,8 @@ class Continuation:
                 rows = J[3 * j:3 * j + 3]
                 t0[3 * j + 3:3 * j + 6] = (rows[:, 3 * j:3 * j + 3] @ t0[3 * j:3 * j + 3]
                                            + rows[:, -2:] @ t0[-2:])
-        t0 /= self._norm(t0)
-        return self._point(X0, t0, M, np.hypot(traj[:, 0], traj[:, 1]), st), st
+            t0 /= self._norm(t0)
+        return self._point(X0, t0, M, r, st), st
 
     @interruptible
     def run(self, orb: Orbit, name: str, *, direction: int = 1, tangent0=None,
@@ -603,11 +629,6 @@ def bifurcation_tests(orb: Orbit, t) -> dict:
 
 def _unit(x):
     return x / np.linalg.norm(x)
-
-
-def _null(J):
-    _, _, vt = np.linalg.svd(J)
-    return vt[-1]
 
 
 def eigvec_near(A: np.ndarray, target: float) -> np.ndarray:

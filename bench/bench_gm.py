@@ -41,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -145,12 +146,9 @@ def log(msg):
 
 
 def best_time(fn, repeats=5):
-    ts, out = [], None
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        ts.append(time.perf_counter() - t)
-    return min(ts), out
+    """The result of ``fn`` (a first, warm-up call) and the best of ``repeats`` timed calls."""
+    out = fn()
+    return min(timeit.repeat(fn, number=1, repeat=repeats)), out
 
 
 def machine():

@@ -156,12 +156,11 @@ def test_gm_sweep_resumes_after_an_interruption(tmp_path, monkeypatch):
     fresh.mkdir()
     run(p, RunContext(out=fresh, petsc_options={}, progress=False, resume_dir=tmp_path / "r0"))
     # interrupt during the down sweep (the 20th orbit), then start again
-    calls = {"n": 0}
     real = A.find_orbit
+    count = iter(range(1, 1000))
 
     def flaky(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 20:
+        if next(count) == 20:
             raise KeyboardInterrupt
         return real(*a, **k)
     monkeypatch.setattr(A, "find_orbit", flaky)

@@ -160,21 +160,16 @@ def test_w_branch_found_by_multistart(dg):
 
 
 #: the thresholds of gm_bifurcation before the multiple-shooting continuation (single
-#: shooting, commit 7fa0149), full digits
-THRESHOLDS_7FA0149 = {
-    ("W_pattern", "period_doubling"): 0.5540188626460759,
-    ("W_pattern", "fold"): 0.6734894877927573,
-    ("alternating_loops", "symmetry_breaking"): 0.2886557081392794,
-    ("alternating_loops", "fold"): 0.5551423844619254,
-    ("asymmetric_meanders", "period_doubling"): 0.5221171704666395,
-    ("asymmetric_meanders", "torus"): 0.5351912295181744,
-    ("asymmetric_meanders", "fold"): 0.5396266150573279,
-    ("meanders", "symmetry_breaking"): 0.5242267859029823,
-    ("period_doubled_W_pattern", "period_doubling"): 0.5569009097105252,
-    ("period_doubled_W_pattern", "fold"): 0.5569046908776919,
-    ("translated_coiling", "torus"): 0.3253424712254628,
-    ("translated_coiling", "fold"): 0.3325651270736058,
-}
+#: shooting, commit 7fa0149), full digits: branch, type, v
+THRESHOLDS_7FA0149 = """
+W_pattern period_doubling 0.5540188626460759 | W_pattern fold 0.6734894877927573
+alternating_loops symmetry_breaking 0.2886557081392794 | alternating_loops fold 0.5551423844619254
+asymmetric_meanders period_doubling 0.5221171704666395 | asymmetric_meanders torus 0.5351912295181744
+asymmetric_meanders fold 0.5396266150573279 | meanders symmetry_breaking 0.5242267859029823
+period_doubled_W_pattern period_doubling 0.5569009097105252
+period_doubled_W_pattern fold 0.5569046908776919
+translated_coiling torus 0.3253424712254628 | translated_coiling fold 0.3325651270736058
+"""
 
 
 @pytest.mark.slow
@@ -184,10 +179,13 @@ def test_thresholds_unchanged_since_single_shooting(dg):
     # they are located on (uniform meshes cut at the segments, graded meshes regraded on
     # other points), a fraction of the discretisation error (~2e-10, h = 0.01 against
     # h = 0.005); 1e-9 is the tolerance asked for
+    ref = {(b, t): float(v) for b, t, v in
+           (item.split() for item in THRESHOLDS_7FA0149.replace("\n", "|").split("|") if item.strip())}
+    assert len(ref) == 12
     got = {}
     for b in dg.bifurcations:
         got.setdefault((b.branch, b.type), []).append(b.v)
-    assert set(got) == set(THRESHOLDS_7FA0149)
-    for key, v in THRESHOLDS_7FA0149.items():
+    assert set(got) == set(ref)
+    for key, v in ref.items():
         assert len(got[key]) == 1, key
         assert got[key][0] == pytest.approx(v, abs=1e-9), key

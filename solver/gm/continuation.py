@@ -15,17 +15,23 @@ variables :math:`Z = (X_0, T/T_s, v)`. The segments integrate the very same RK4 
 single shooting would (the cuts only add a node where a step straddles one), so the
 discrete orbits, their multipliers (the monodromy is the product of the segment
 Jacobians) and the located thresholds are those of single shooting. What changes is the
-conditioning: an orbit whose multiplier is :math:`\mu` has segment Jacobians of size
-:math:`|\mu|^{1/m}` only, so Newton converges in three or four iterations up to the end
-of the unstable branches (:math:`|\mu| = 10^4`), where single shooting needed five to
-seven and ever shorter steps. All segments are integrated in one compiled call per Newton
-iteration. Symmetric branches (meanders, alternating loops) are continued in the
-half-period formulation, in which a symmetry-breaking bifurcation is a regular point.
+conditioning. The growth of perturbations along an unstable orbit is concentrated in
+short passages (near the axis r = 0); at the far ends of the continued branches, where a
+multiplier reaches 1e4 to 6e4, the largest Jacobian of a segment of 0.5 R_c is 40 to 450
+and the median 1.1. Newton then converges in three to five iterations at steps of a few
+hundredths, where single shooting needed five to seven and steps of a thousandth. All
+segments are integrated, and the bordered Jacobian solved (by condensation, see
+:func:`solver.gm.kernels.ms_newton_step`), in one compiled call per Newton iteration.
+Symmetric branches (meanders, alternating loops) are continued in the half-period
+formulation, in which a symmetry-breaking bifurcation is a regular point.
 
-Step control: the step is scaled after each point by :math:`\sqrt{e_*/e}`, :math:`e` the
-distance between predicted and corrected point, i.e. on the curvature of the branch
-(:math:`e \approx \kappa\,ds^2/2`), within a factor 0.5 to 1.6 per step and below
-``ds_max``; a corrector that needs six or more iterations also shortens it.
+Predictor and step control: the predictor is of second order, from the tangent and the
+curvature vector of the branch (the difference of the last two tangents over the last
+step). After each point the step is scaled by :math:`(e_*/e)^{1/3}` (the square root after
+the first step, whose predictor is the tangent alone), :math:`e` the distance between
+predicted and corrected point (:math:`e_*` = ``predictor_error``), within
+a factor 0.5 to 1.6 per step and below ``ds_max``; a corrector that needs six or more
+iterations also shortens it, and a failed correction halves it.
 
 Test functions, from the nontrivial multipliers of the monodromy :math:`M` (or of the
 half-period map :math:`H = R\,\partial\Phi_{T/2}/\partial u_0`, :math:`M = H^2`, for

@@ -37,6 +37,7 @@ import argparse
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import tempfile
@@ -196,13 +197,17 @@ def run_diagram(out: Path, env=None) -> dict:
     import json
     import shutil
     shutil.rmtree(out, ignore_errors=True)
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = subprocess.run(CASE + ["--out", str(out)], cwd=ROOT, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # CPU time of the process (user + system): what the wall time approaches on an idle machine
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if p.returncode != 0:
         raise RuntimeError(f"gm_bifurcation failed: {p.stderr.strip()}")
     s = json.loads((out / "summary.json").read_text())
-    return dict(wall_s=wall, case_s=s["wall_time_s"], seeds_s=s["timings_s"]["seeds"],
+    return dict(wall_s=wall, cpu_s=cpu, case_s=s["wall_time_s"], seeds_s=s["timings_s"]["seeds"],
                 continuation_s=s["timings_s"]["continuation"], summary=s, load=load())
 
 
@@ -217,7 +222,8 @@ def bench_diagram(repeats: int, out: Path) -> dict:
     runs = [run_diagram(out) for _ in range(repeats)]
     s = runs[-1]["summary"]
     return dict(runs=[{k: v for k, v in r.items() if k != "summary"} for r in runs],
-                wall_s=mmm([r["wall_s"] for r in runs]), case_s=mmm([r["case_s"] for r in runs]),
+                wall_s=mmm([r["wall_s"] for r in runs]), cpu_s=mmm([r["cpu_s"] for r in runs]),
+                case_s=mmm([r["case_s"] for r in runs]),
                 seeds_s=mmm([r["seeds_s"] for r in runs]),
                 continuation_s=mmm([r["continuation_s"] for r in runs]),
                 branches=[dict(name=b["name"], points=b["points"], ends=b["ends"],
@@ -356,6 +362,7 @@ def main():
     print("| part | gm (s) | AUTO-07p, issue's figures (s) | ratio AUTO / gm (median) |\n|---|---|---|---|")
     print(f"| end to end | {w[0]:.2f} / {w[1]:.2f} / {w[2]:.2f} | {AUTO['end_to_end_s']} | "
           f"{AUTO['end_to_end_s'] / w[1]:.1f} |")
+    print("| end to end, CPU time of the process | {:.2f} / {:.2f} / {:.2f} | | |".format(*dg["cpu_s"]))
     print(f"| continuation (7 branches) | {c[0]:.3f} / {c[1]:.3f} / {c[2]:.3f} | {AUTO['continuation_s']} | "
           f"{AUTO['continuation_s'] / c[1]:.1f} |")
     print("| starting orbits | {:.3f} / {:.3f} / {:.3f} | | |".format(*dg["seeds_s"]))

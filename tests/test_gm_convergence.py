@@ -99,11 +99,11 @@ def test_branch_start_must_solve_the_equations(coil):
     # Newton correction (it is singular there): a start that does not solve the
     # equations on the new mesh is refused, not continued
     import dataclasses
-    off = dataclasses.replace(coil, u0=coil.u0 + np.array([0.0, 1e-3, 0.0]))
+    off = dataclasses.replace(coil, u0=coil.u0 + np.array([0.0, 1e-2, 0.0]))
     cont = C.Continuation(GM(0.2), classify=False)
     with pytest.raises(SolveError, match="does not solve"):
         cont.run(off, "off", tangent0=[0.0, 1.0, 0.0, 0.0, 0.0])
-    # a seed is corrected at its v on the continuation mesh: 1e-3 off is no problem
+    # a seed is corrected at its v on the continuation mesh: 1e-2 off is no problem
     br = cont.run(off, "seed")
     assert any(p.v == 0.2 for p in br.points) and len(br.points) > 3
 

@@ -77,8 +77,6 @@ from solver.gm.orbits import (
     Orbit,
     SegmentMesh,
     graded_mesh,
-    make_mesh,
-    mesh_steps,
     name_orbit,
     newton_converged,
     segment_mesh,
@@ -86,10 +84,13 @@ from solver.gm.orbits import (
 
 log = logging.getLogger(__name__)
 
-#: largest residual of a branch switched to at a bifurcation point on the new branch's
-#: mesh (the located point solves the parent's equations; the two discretisations differ
-#: by the RK4 error, ~1e-10)
-START_TOL = 1e-6
+#: largest residual of a branch switched to at a bifurcation point, on the new branch's
+#: first mesh (the parent's steps twice, cut into the new segments). The located point
+#: solves the parent's equations; the cuts split a few steps, which changes the discrete
+#: orbit by the RK4 error of those steps: ~1e-12 for most orbits, up to 2e-6 for
+#: resonant orbits passing within 1e-2 of the axis. A start off the branch by 1e-3 in
+#: its state has a residual of that order.
+START_TOL = 1e-4
 _NOTRAJ = np.empty((0, 3))
 
 TYPES = ("fold", "period_doubling", "torus", "symmetry_breaking")
@@ -343,6 +344,9 @@ class Continuation:
     def _start(self, orb: Orbit, tangent0):
         """The first point: segment states integrated from the orbit, and the tangent.
 
+        The first step uses the mesh the orbit was solved on (``orb.N``), cut into the
+        branch's segments; later steps grade their own.
+
         A seed (no ``tangent0``) is corrected at its v on the branch's own mesh (Newton
         with v fixed), which also gives the tangent. A branch switched to at a
         bifurcation starts on the located point, where that Newton is singular (two
@@ -354,7 +358,7 @@ class Continuation:
         """
         model = self.model.with_v(orb.v)
         m = max(1, int(round((0.5 if orb.sym else 1.0) * orb.T / self.segment_length)))
-        mesh = segment_mesh(make_mesh(model, orb.u0, orb.T, orb.sym, self.h), m)
+        mesh = segment_mesh(orb.N, m)
         traj = np.empty((mesh.dtau.size + 1, 3))
         _orbits.flow(model, orb.u0, (0.5 if orb.sym else 1.0) * orb.T, mesh.dtau, traj=traj)
         S = traj[mesh.bounds[:-1]].copy()
@@ -473,7 +477,7 @@ class Continuation:
             if self.classify and pt.amplitude < self.amp_min:
                 end = "amplitude_vanishes"
                 break
-            if len(pts) > 10 and self._norm(pt.X - first.X) < 0.5 * ds:
+            if len(pts) > 10 and _passes(first, prev, pt):
                 end = "closed_loop"
                 break
             stall = stall + 1 if ds < self.ds_stall else 0
@@ -616,6 +620,22 @@ def newton_step(model: GM, X, Xp, row, st: _Step, traj=None):
     return res, d, t, M
 
 
+def _passes(first: Point, a: Point, b: Point) -> bool:
+    """Whether the step a -> b passes through the first point of the walk (a closed loop).
+
+    The chord a -> b must come within a tenth of its length of the first point (the
+    branch deviates from the chord by about a hundredth of it at the steps used), and
+    run in the same direction as the walk did at its start.
+    """
+    d = b.Z - a.Z
+    L2 = float(d @ d)
+    if L2 == 0.0:
+        return False
+    s = min(1.0, max(0.0, float((first.Z - a.Z) @ d) / L2))
+    near = np.linalg.norm(a.Z + s * d - first.Z) < 0.1 * np.sqrt(L2)
+    return bool(near and first.t @ d > 0.5 * np.sqrt(L2))
+
+
 def bifurcation_tests(orb: Orbit, t) -> dict:
     """The bifurcation test functions at an orbit with tangent t (module docstring)."""
     A = orb.half_map if orb.sym else orb.monodromy
@@ -656,16 +676,18 @@ def switch_start(model: GM, bif: Bifurcation):
         return None
     orb = pt.orbit
     f = _unit(model.with_v(orb.v).rhs(orb.u0))
+    # the new formulation integrates twice the stretch of the old one: on the old mesh run
+    # twice, the located orbit solves its equations exactly (the RK4 map commutes with the
+    # mirror), however large the discretisation error of orbits grazing the axis
+    twice = np.concatenate([orb.N, orb.N]) / 2 if isinstance(orb.N, np.ndarray) else 2 * int(orb.N)
     if bif.type == "symmetry_breaking" and orb.sym:
         e = eigvec_near(orb.half_map, -1.0)
         M = orb.monodromy
-        new = Orbit(orb.v, orb.u0.copy(), orb.T, False, 0, mesh_steps(orb.T, False), M,
-                    np.zeros(3), np.zeros(3))
+        new = Orbit(orb.v, orb.u0.copy(), orb.T, False, 0, twice, M, np.zeros(3), np.zeros(3))
     elif bif.type == "period_doubling":
         e = eigvec_near(orb.monodromy, -1.0)
-        new = Orbit(orb.v, orb.u0.copy(), 2 * orb.T, False, 2 * orb.m,
-                    mesh_steps(2 * orb.T, False), orb.monodromy @ orb.monodromy,
-                    np.zeros(3), np.zeros(3))
+        new = Orbit(orb.v, orb.u0.copy(), 2 * orb.T, False, 2 * orb.m, twice,
+                    orb.monodromy @ orb.monodromy, np.zeros(3), np.zeros(3))
     else:
         return None
     e = e - (f @ e) * f

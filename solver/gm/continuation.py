@@ -63,6 +63,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import KW_ONLY, dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -194,6 +195,21 @@ def visible(X: np.ndarray) -> np.ndarray:
     return np.concatenate([X[:3], X[-2:]])
 
 
+class _Corrected(NamedTuple):
+    """A converged corrector run.
+
+    The point, its tangent (visible part of unit norm), its monodromy, the distances to
+    the axis at the mesh nodes, the residual and the Newton iterations.
+    """
+
+    X: np.ndarray
+    t: np.ndarray
+    M: np.ndarray
+    r: np.ndarray
+    residual: float
+    iterations: int
+
+
 @dataclass
 class _Step:
     """What stays fixed during one continuation step (one corrector run)."""
@@ -299,7 +315,7 @@ class Continuation:
         monodromy and the tangent evaluated there.
 
         Returns:
-            (X, tangent, monodromy, r at the mesh nodes, iterations), or None.
+            a :class:`_Corrected`, or None.
         """
         row = self._row(tx)
         X = Xp.copy()
@@ -316,18 +332,19 @@ class Continuation:
             # unstable orbits: accept a stagnating iteration that is already at 1e-9
             stalled = it >= 4 and dn < 1e-9 and dn > 0.5 * dn_prev
             if newton_converged(dn < tol or stalled, res):
-                return X, tn / self._norm(tn), M, np.hypot(traj[:, 0], traj[:, 1]), it
+                return _Corrected(X, tn / self._norm(tn), M, np.hypot(traj[:, 0], traj[:, 1]),
+                                  res, it)
             X = X + d
         return None
 
-    def _point(self, X, tx, M, r, st: _Step, classify: bool | None = None) -> Point:
-        v = float(X[-1])
-        Z = visible(X)
-        t = visible(tx)
-        orb = Orbit(v, Z[:3].copy(), float(Z[3] * st.Ts), st.sym, st.k, st.mesh.dtau, M.copy(),
-                    np.zeros(3), np.zeros(3))
-        pt = Point(orb, Z, t, bifurcation_tests(orb, t), rmin=float(r.min()), X=X.copy(),
-                   tx=tx.copy(), r_nodes=r)
+    def _point(self, c: _Corrected, st: _Step, classify: bool | None = None) -> Point:
+        v = float(c.X[-1])
+        Z = visible(c.X)
+        t = visible(c.t)
+        orb = Orbit(v, Z[:3].copy(), float(Z[3] * st.Ts), st.sym, st.k, st.mesh.dtau, c.M.copy(),
+                    np.zeros(3), np.zeros(3), True, c.iterations, c.residual)
+        pt = Point(orb, Z, t, bifurcation_tests(orb, t), rmin=float(c.r.min()), X=c.X.copy(),
+                   tx=c.t.copy(), r_nodes=c.r)
         if self.classify if classify is None else classify:
             self._name(pt)
         return pt
@@ -374,22 +391,21 @@ class Continuation:
             if res is None:
                 raise SolveError(f"the seed orbit at v={orb.v:g} does not converge on the continuation "
                                  "mesh", "start_not_converged", float(np.linalg.norm(F)), 0)
-            X0, t0, M, r, _ = res
-        elif np.linalg.norm(F) > START_TOL:
+            return self._point(res, st), st
+        if np.linalg.norm(F) > START_TOL:
             raise SolveError(f"the branch start at v={orb.v:g} does not solve the equations on the "
                              "continuation mesh", "start_not_converged", float(np.linalg.norm(F)), 0)
-        else:
-            # propagate (du0, dT/T_s, dv) through the linearised segments
-            t5 = np.asarray(tangent0, float)
-            t0 = np.empty(3 * m + 2)
-            t0[-2:] = t5[3:]
-            t0[:3] = t5[:3]
-            for j in range(m - 1):
-                rows = J[3 * j:3 * j + 3]
-                t0[3 * j + 3:3 * j + 6] = (rows[:, 3 * j:3 * j + 3] @ t0[3 * j:3 * j + 3]
-                                           + rows[:, -2:] @ t0[-2:])
-            t0 /= self._norm(t0)
-        return self._point(X0, t0, M, r, st), st
+        # propagate (du0, dT/T_s, dv) through the linearised segments
+        t5 = np.asarray(tangent0, float)
+        t0 = np.empty(3 * m + 2)
+        t0[-2:] = t5[3:]
+        t0[:3] = t5[:3]
+        for j in range(m - 1):
+            rows = J[3 * j:3 * j + 3]
+            t0[3 * j + 3:3 * j + 6] = (rows[:, 3 * j:3 * j + 3] @ t0[3 * j:3 * j + 3]
+                                       + rows[:, -2:] @ t0[-2:])
+        t0 /= self._norm(t0)
+        return self._point(_Corrected(X0, t0, M, r, float(np.linalg.norm(F)), 0), st), st
 
     @interruptible
     def run(self, orb: Orbit, name: str, *, direction: int = 1, tangent0=None,
@@ -439,15 +455,14 @@ class Continuation:
                 if kappa is not None:
                     Xp += 0.5 * ds * ds * kappa
                 res = self._correct(Xp, prev.tx, st)
-                if res is not None and self._norm(res[0] - prev.X) < 3 * ds:
+                if res is not None and self._norm(res.X - prev.X) < 3 * ds:
                     break
                 res = None
                 ds *= 0.5
             if res is None:
                 end = "step_too_small"
                 break
-            X, tn, M, r, it = res
-            pt = self._point(X, tn, M, r, st)
+            pt = self._point(res, st)
             # bifurcations between prev and pt
             found = self._detect(prev, pt, st, bname)
             bifs.extend(found)
@@ -485,7 +500,7 @@ class Continuation:
                 end = "stalled"
                 break
             ds_done = ds
-            ds = self._next_step(ds, self._norm(X - Xp), it, kappa is not None)
+            ds = self._next_step(ds, self._norm(res.X - Xp), res.iterations, kappa is not None)
             kappa = (pt.tx - prev.tx) / ds_done
             prev = pt
         return pts, bifs, end
@@ -536,7 +551,7 @@ class Continuation:
             r = self._correct(self._guess(known, ta, sig), ta, st, tol=1e-12)
             if r is None:
                 return None, None
-            p = self._point(*r[:4], st, classify=False)
+            p = self._point(r, st, classify=False)
             known.append((sig, p.X, p.tx))
             return p.tests[key], p
 
@@ -586,15 +601,15 @@ class Continuation:
             r = self._correct(self._guess(known, ta, sig), ta, st, tol=1e-12)
             if r is None:
                 return None
-            X = r[0]
-            known.append((sig, X, r[1]))
+            X = r.X
+            known.append((sig, X, r.t))
             if abs(X[-1] - bound) < 1e-13:
                 break
             # secant on v(sigma)
             slope = (X[-1] - prev[1]) / (sig - prev[0]) if sig != prev[0] else ta[-1]
             prev = (sig, X[-1])
             sig += (bound - X[-1]) / slope
-        return self._point(*r[:4], st)
+        return self._point(r, st)
 
     def _mesh(self, prev: Point, sym: bool) -> SegmentMesh:
         """The mesh for the step from ``prev``: graded only if prev passes near r = 0."""

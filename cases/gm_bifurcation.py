@@ -13,7 +13,8 @@ a sweep never enters (the W-pattern) are found.
 Writes ``bifurcations.json`` (a list of {type, v, branch, period, multipliers}),
 ``branches.csv`` (all branches: branch, v, period, amplitude, multipliers, stable,
 pattern), ``branches/<name>.csv``, ``summary.json`` (stable intervals of each branch,
-seeds, timings) and ``bifurcation_diagram.png``.
+seeds, timings: ``wall_time_s`` and its parts ``timings_s`` = {seeds, continuation}) and
+``bifurcation_diagram.png``.
 """
 from __future__ import annotations
 
@@ -23,6 +24,7 @@ from dataclasses import dataclass
 from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import Range, as_dict, exclusive, param
 
 
@@ -43,6 +45,7 @@ def check(p: GMBifurcationParams) -> None:
     law_from(p)
 
 
+@interruptible
 def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
     """Continue all branches, locate bifurcations, write the results."""
     from solver.gm.analysis import diagram
@@ -79,7 +82,8 @@ def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
                                   stable_intervals=b.stable_intervals(), origin=b.origin,
                                   found_by=sorted(b.found_by), ends=b.ends) for b in dg.branches],
                    bifurcations=[b.as_dict() for b in bifs], seeds=dg.seeds,
-                   corrections=dg.corrections, wall_time_s=wall)
+                   corrections=dg.corrections, wall_time_s=wall,
+                   timings_s=dg.timings)
     write_json(ctx.out / "params.json", as_dict(p))
     return plot_folder(ctx.out, "gm_bifurcation", summary, draw=p.plots)
 

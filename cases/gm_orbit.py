@@ -22,6 +22,7 @@ import numpy as np
 from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, given, param
 
 
@@ -65,6 +66,7 @@ def cost(p: GMOrbitParams) -> float:
     return 1.0 + (0.5 + 0.015 * p.ramp) * (0.01 / p.h)
 
 
+@interruptible
 def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
     """Find, refine and write the attracting orbit at v."""
     from solver.gm.analysis import START

@@ -20,6 +20,7 @@ import numpy as np
 from postprocess import plot_folder
 from solver import registry
 from solver.gm.cli import LawParams
+from solver.gm.interrupt import interruptible
 from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, param
 
 
@@ -83,6 +84,7 @@ def _load_state(path, p) -> dict:
     return st
 
 
+@interruptible
 def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     """Sweep up, then down from the last state, and write the results.
 

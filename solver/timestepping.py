@@ -134,7 +134,7 @@ class TSIntegrator:
         ts.setMaxTime(np.inf)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         ts.setMaxSNESFailures(-1)           # a failed Newton solve rejects the step, it does not abort
-        ts.setMaxStepRejections(-1)
+        ts.setMaxStepRejections(40)        # then the step fails with a clear error
         n = self.b.getSize()
         self.n = n
         self._atol_vec = None
@@ -301,20 +301,26 @@ class TSIntegrator:
 
         The last residual TS evaluated is, when it was at the accepted state, Newton's
         convergence check there, and its ``xdot`` is the BDF derivative of that state;
-        otherwise the derivative of TS's interpolation polynomial is used (a second-order
-        one-sided difference of it over 1e-5 of the step: relative error about 1e-10).
+        otherwise the derivative of TS's interpolation polynomial (:meth:`rate`).
         """
         x, xdot = self._last
         if x is not None and np.array_equal(x.getArray(), self.y.getArray()):
             xdot.copy(self.ut.vector)
             return
-        t, h = self.time, 1e-5 * max(self.dt, 1e-12)
-        y0 = self.y.getArray()
-        self.ut.x.array[:] = (3.0 * y0 - 4.0 * self.interpolate(t - h) + self.interpolate(t - 2 * h)) / (2 * h)
+        self.ut.x.array[:] = self.rate(self.time)
+
+    def rate(self, t: float) -> np.ndarray:
+        """The time derivative of TS's dense output at ``t`` in the last step (one-sided, 2nd order)."""
+        t0, t1 = float(self.ts.getPrevTime()), self.time
+        h = 1e-4 * max(t1 - t0, 1e-300)
+        if t - 2 * h >= t0:
+            return (3.0 * self.interpolate(t) - 4.0 * self.interpolate(t - h) + self.interpolate(t - 2 * h)) / (2 * h)
+        return (-3.0 * self.interpolate(t) + 4.0 * self.interpolate(t + h) - self.interpolate(t + 2 * h)) / (2 * h)
 
     def interpolate(self, t: float) -> np.ndarray:
         """TS's dense output (the BDF interpolation polynomial) at ``t`` within the last step."""
         v = self.y.duplicate()
+        t = min(max(t, float(self.ts.getPrevTime())), self.time)
         self.ts.interpolate(t, v)
         out = v.getArray().copy()
         v.destroy()

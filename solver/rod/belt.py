@@ -226,6 +226,9 @@ class BeltOptions:
             the thread has settled onto the straight pattern.
         roll_window: length (in R_c) at the contact left out of the touchdown indicator: a
             heel rolling onto the belt is laid by pieces of this length.
+        roll_speed: the laying speed (in U_c) above which the heel counts as rolling onto the
+            belt (the laying speed of the glued contact diverges as the heel flattens: the
+            piece ``roll_window`` is then laid at once).
         event_tol: relative time tolerance of event location (of the step).
         snapshots_per_period: hanging-thread snapshots per coiling period (thread.xdmf).
         max_steps: cap on the number of steps.
@@ -239,13 +242,20 @@ class BeltOptions:
     straight_tol: float = 1e-4
     roll_window: float = 0.05
     event_tol: float = 1e-10
+    roll_speed: float = 5.0
     snapshots_per_period: int = 20
     max_steps: int = 10**7
 
 
+#: Event kinds: a touchdown (an interior point of the hanging thread reached the belt), a roll
+#: (the thread next to the contact window reached it), the contact stopping laying (stick)
+#: and starting again (unstick).
+EVENT_KINDS = ("touchdown", "roll", "stick", "unstick")
+
+
 @dataclass
 class BeltEvent:
-    """A touchdown (an interior point reached the belt) or a heel roll (the window edge did)."""
+    """A contact event (see :data:`EVENT_KINDS`): where, and what it laid at once."""
 
     kind: str
     t: float
@@ -271,6 +281,7 @@ class BeltRun:
     rejected_steps: int
     touchdowns: int
     rolls: int
+    sticks: int
     mass_balance: float
     power_balance: float
     max_penetration: float
@@ -368,6 +379,8 @@ class BeltSimulation:
         last = int(order[-1])
         self._contact_dof = {nm: last * b.n + j for nm, j in b.index.items()}
         self.t = 0.0
+        self.mode = "laying"
+        self._hold_stuck = False
         self._reset_records()
 
     def _at_time(self, t: float) -> None:
@@ -401,6 +414,7 @@ class BeltSimulation:
         self.t0 = 0.0
         self._next_snapshot = 0.0
         self._ycum = [0.0]
+        self._section_set = 0.0
         self._next_section_check = 0.0
         self._next_straight_check = 0.0
 
@@ -418,10 +432,11 @@ class BeltSimulation:
             self._perturb(perturbation)
         self.t = self.t0 = 0.0
         self._reset_records()
+        self.set_mode("laying")
         self.hanging0 = self.hanging_volume()
         self.integ.restart(0.0, b.u.x.array.copy(), 1e-3 * self.Tc)
 
-    def start_coiling(self, coil_problem, perturbation: float = 1e-3, ramp: float = 1.0) -> None:
+    def start_coiling(self, coil_problem, perturbation: float = 1e-3, ramp: float = 2.0) -> None:
         """Start from the steady coil (its lab-frame shape and rates at t = 0), perturbed.
 
         The belt is started from rest over ``ramp`` coiling periods (a smooth C2 ramp): the
@@ -476,43 +491,40 @@ class BeltSimulation:
         return float(vals[0, self.i["L"]] * self._integrate(self.area(vals)))
 
     def lowest(self, vals, window: bool = True) -> tuple[float, float, bool]:
-        """(min z, its sigma, interior) over the thread, without the contact window if asked.
+        """The touchdown indicator: (z, sigma, True) at the lowest interior local minimum of z.
 
-        ``interior`` is False when the minimum lies at the window's edge. The minimum over
-        fixed samples (8 per cell) is refined by Newton on z' = 0 within its cell when it is
-        an interior one.
+        Interior local minima are found on fixed samples (8 per cell) and refined by Newton
+        on z' = 0; the contact end itself is not one (there z vanishes with its slope). With
+        no interior minimum the indicator is (H, 1, False): nothing is about to touch. With
+        ``window=False`` this is the lowest point of the thread, anywhere (for the
+        penetration check).
         """
         i = self.i
-        L = vals[0, i["L"]]
-        s_w = max(1.0 - self.opt.roll_window * self.Rc / L, 0.5) if window else 1.0
         z = vals[:, [i["x2"]]]
         pts = self._zs.points
         zs = self._zs(z)[:, 0]
-        zs = np.where(pts <= s_w, zs, np.inf)
-        j = int(np.argmin(zs))
-        n_in = int(np.searchsorted(pts, s_w, side="right"))
-        if window and s_w < 1.0:
-            z_edge = float(self.P(z, [s_w])[0, 0])
-            if z_edge <= zs[j]:
-                return z_edge, s_w, False
-        if 0 < j < n_in - 1:
-            sm = pts[j]
-            lo, hi = pts[j - 1], pts[j + 1]
-            for _ in range(20):
-                d1 = float(self.P(z, [sm], derivative=True)[0, 0])
-                h = 1e-6 * (hi - lo)
-                d2 = (float(self.P(z, [sm + h], derivative=True)[0, 0]) - d1) / h
-                if d2 <= 0:
-                    break
-                step = d1 / d2
-                sm = min(max(sm - step, lo), hi)
-                if abs(step) < 1e-14:
-                    break
-            zm = float(self.P(z, [sm])[0, 0])
-            if zm <= zs[j]:
-                return zm, float(sm), True
+        if not window:
+            j = int(np.argmin(zs[:-1]))
             return float(zs[j]), float(pts[j]), True
-        return float(zs[j]), float(pts[j]), j < n_in - 1 or not window
+        mins = np.nonzero((zs[1:-1] < zs[:-2]) & (zs[1:-1] <= zs[2:]))[0] + 1
+        if mins.size == 0:
+            return float(self.thread.H), 1.0, False
+        j = int(mins[np.argmin(zs[mins])])
+        sm, lo, hi = pts[j], pts[j - 1], pts[j + 1]
+        for _ in range(20):
+            d1 = float(self.P(z, [sm], derivative=True)[0, 0])
+            h = 1e-6 * (hi - lo)
+            d2 = (float(self.P(z, [sm + h], derivative=True)[0, 0]) - d1) / h
+            if d2 <= 0:
+                break
+            step = d1 / d2
+            sm = min(max(sm - step, lo), hi)
+            if abs(step) < 1e-14:
+                break
+        zm = float(self.P(z, [sm])[0, 0])
+        if zm > zs[j]:
+            sm, zm = pts[j], float(zs[j])
+        return zm, float(sm), True
 
     def contact_state(self, vals=None, rates=None) -> dict:
         """The seed's contact variables (physics notes section 6) of a state.
@@ -558,6 +570,7 @@ class BeltSimulation:
         self._record_step(vals, first=True)
         reason = ""
         pattern = "not_periodic"
+        g_prev = self._indicators(vals, None)
         while True:
             if self.t >= t_max - 1e-12 * self.Tc:
                 reason = f"no periodic orbit within t = {t_max:.4g} (best return distance {self.best_return:.2e})"
@@ -567,16 +580,41 @@ class BeltSimulation:
                 break
             t_prev = self.t
             y_prev = integ.y.getArray().copy()
-            g_prev = self.lowest(self._nodal(y_prev))[0]
             integ.ts.setMaxTime(t_max)
-            integ.step()
-            self.t = integ.time
-            vals = self._nodal()
-            g_new, s_new, interior = self.lowest(vals)
-            if g_new < 0.0 <= g_prev:
-                self._event(t_prev, self.t, g_prev, g_new)
+            just_unstuck = (self.mode == "laying" and self.events and self.events[-1].kind == "unstick"
+                            and self.events[-1].t == t_prev)
+            try:
+                integ.step()
+                ok = True
+            except SolveError:
+                if not just_unstuck:
+                    raise
+                ok = False
+            if ok:
+                self.t = integ.time
                 vals = self._nodal()
+                g_new = self._indicators(vals, self.bvp.to_nodal(self.rod.ut.x.array)[0])
+            if just_unstuck and (not ok or not 0.0 <= g_new.get("laying", 0.0) <= opt.roll_speed * self.Uc):
+                # laying cannot start from this flattened contact (the laying speed would be
+                # negative or unbounded): it stays stuck until the thread next to it touches the
+                # belt (a touchdown), which then lays it
+                self.events.pop()
+                self._hold_stuck = True
+                self._switch(t_prev, self._nodal(y_prev), "stuck", record=False)
+                g_prev = self._indicators(self._nodal(), None)
+                continue
+            fired = [k for k in g_new if k in g_prev and g_prev[k] >= 0.0 > g_new[k]]
+            if not fired and g_new.get("laying", 1.0) < 0.0 and "laying" not in g_prev:
+                # the first step after a restart already un-lays: the contact sticks at once
+                self._switch(t_prev, self._nodal(y_prev), "stuck")
+                g_prev = self._indicators(self._nodal(), None)
+                continue
+            if fired:
+                self._event(fired, t_prev, self.t, g_prev, g_new)
+                vals = self._nodal()
+                g_new = self._indicators(vals, None)
             self._record_step(vals)
+            g_prev = g_new
             if progress is not None:
                 progress(self.t)
             if checkpoint is not None and self.t >= next_ck:
@@ -589,32 +627,89 @@ class BeltSimulation:
         run = self._finish(pattern, reason, time.perf_counter() - wall0)
         return run
 
-    def _event(self, t0: float, t1: float, g0: float, g1: float) -> None:
-        """Locate the first zero of the indicator in (t0, t1] on the dense output and cut there."""
-        integ = self.integ
-        a, fa, b, fb = t0, g0, t1, g1
-        side = 0
+    # -- the contact complementarity -----------------------------------------------------------------
+    def _indicators(self, vals, rates) -> dict:
+        """The event functions of the state (each event is a downward zero crossing).
+
+        ``touch``: the lowest point of the hanging thread off the contact window (both
+        modes). Laying mode: ``laying`` = the laying speed W(L) - dL/dt (needs the rates; a
+        state without them skips it). Stuck mode: ``flat`` = the vertical curvature at the
+        contact.
+        """
+        g = {"touch": self.lowest(vals)[0]}
+        if self.mode == "laying":
+            if rates is not None:
+                lam = float(vals[-1, self.i["U"]] * self.thread.U0 - rates[self.i["L"]])
+                g["laying"] = lam
+                g["rolling"] = self.opt.roll_speed * self.Uc - lam
+        elif not self._hold_stuck:
+            g["flat"] = self.contact_state(vals)["kappa_z"]
+        return g
+
+    def _indicator_at(self, key: str, t: float) -> float:
+        """One event function on TS's dense output at time t."""
+        vals = self._nodal(self.integ.interpolate(t))
+        if key == "touch":
+            return self.lowest(vals)[0]
+        if key == "flat":
+            return self.contact_state(vals)["kappa_z"]
+        i = self.i
+        Lt = self.integ.rate(t)[self._contact_dof["L"]]
+        lam = float(vals[-1, i["U"]] * self.thread.U0 - Lt)
+        return lam if key == "laying" else self.opt.roll_speed * self.Uc - lam
+
+    def _event(self, fired, t0: float, t1: float, g0: dict, g1: dict) -> None:
+        """Locate the earliest of the fired events in (t0, t1] (Illinois on the dense output) and act."""
         tol = self.opt.event_tol * max(t1 - t0, 1e-300)
-        for _ in range(100):
-            c = b - fb * (b - a) / (fb - fa)
-            fc = self.lowest(self._nodal(integ.interpolate(c)))[0]
-            if fc >= 0.0:
-                a, fa = c, fc
-                if side == -1:
-                    fb *= 0.5
-                side = -1
-            else:
-                b, fb = c, fc
-                if side == 1:
-                    fa *= 0.5
-                side = 1
-            if b - a < tol or abs(fc) < 1e-14 * self.Rc:
-                break
-        t_star = b if fb <= 0 else a
-        y = integ.interpolate(t_star)
+        when = {}
+        for key in fired:
+            a, fa, b, fb = t0, g0[key], t1, g1[key]
+            side = 0
+            for _ in range(100):
+                c = b - fb * (b - a) / (fb - fa)
+                fc = self._indicator_at(key, c)
+                if fc >= 0.0:
+                    a, fa = c, fc
+                    if side == -1:
+                        fb *= 0.5
+                    side = -1
+                else:
+                    b, fb = c, fc
+                    if side == 1:
+                        fa *= 0.5
+                    side = 1
+                if b - a < tol:
+                    break
+            when[key] = b
+        key = min(when, key=when.get)
+        t_star = when[key]
+        y = self.integ.interpolate(t_star)
         vals = self._nodal(y)
-        g, s_cut, interior = self.lowest(vals)
-        self._cut(t_star, vals, s_cut, "touchdown" if interior else "roll")
+        if key == "touch":
+            _, s_cut, _ = self.lowest(vals)
+            self._cut(t_star, vals, s_cut, "touchdown")
+        elif key == "rolling":
+            L = vals[0, self.i["L"]]
+            self._cut(t_star, vals, max(1.0 - self.opt.roll_window * self.Rc / L, 0.5), "roll")
+        else:
+            self._switch(t_star, vals, "stuck" if key == "laying" else "laying")
+
+    def _switch(self, t: float, vals, mode: str, record: bool = True) -> None:
+        """Change the contact mode at t (no cut) and restart TS from the state there."""
+        self.set_mode(mode)
+        if record:
+            self.events.append(BeltEvent("stick" if mode == "stuck" else "unstick", t, float(vals[0, self.i["L"]]),
+                                         float(vals[0, self.i["L"]]), 0.0, 0.0, 0.0))
+        self.bvp.set_nodal(vals)
+        self.t = t
+        self.integ.restart(t, self.bvp.u.x.array.copy(), max(1e-3 * self.Tc, 0.1 * self.integ.dt))
+
+    def set_mode(self, mode: str) -> None:
+        """The contact mode: ``laying`` (z(L) = 0; material passes the contact) or ``stuck``."""
+        if mode not in ("laying", "stuck"):
+            raise ValueError(f"contact mode must be 'laying' or 'stuck', got {mode!r}")
+        self.mode = mode
+        self.qs.c.stuck.value = 0.0 if mode == "laying" else 1.0
 
     def _cut(self, t: float, vals: np.ndarray, sigma_cut: float, kind: str) -> None:
         """Lay the thread below sigma_cut, remap the rest onto the mesh, restart TS at t."""
@@ -635,11 +730,49 @@ class BeltSimulation:
         new[:, i["L"]] = L * sigma_cut
         new[:, i["Vl"]] = vals[0, i["Vl"]] + vol / self.Q
         new[:, i["Ll"]] = vals[0, i["Ll"]] + L * (1.0 - sigma_cut)
+        if kind == "roll":
+            self._press(new)
         V_after = self.hanging_volume(new)
         self.events.append(BeltEvent(kind, t, L * sigma_cut, L, L * (1.0 - sigma_cut), vol, V_before - V_after))
         self.bvp.set_nodal(new)
+        # after a touchdown the new contact is a material point stuck on the belt until its
+        # vertical curvature (positive at a touchdown) has relaxed to zero; after a roll the
+        # pressed contact lays at once
+        self.set_mode("stuck" if kind == "touchdown" else "laying")
+        self._hold_stuck = False
         self.t = t
         self.integ.restart(t, self.bvp.u.x.array.copy(), max(1e-3 * self.Tc, 0.1 * self.integ.dt))
+
+    def _press(self, vals: np.ndarray) -> None:
+        r"""Make the new contact of a roll consistent with a laying contact.
+
+        A laying glued contact has :math:`z = z' = z'' = 0` at :math:`s = L` (the last because
+        :math:`\omega(L) = 0` makes :math:`d'(L)` horizontal). The height near the contact is
+        corrected by :math:`-(z_c + z'_c(s - L) + \tfrac12 z''_c(s - L)^2)\varphi(s)` with the
+        quintic :math:`\varphi = 10u^3 - 15u^4 + 6u^5`, :math:`u = (s - L + \ell_w)/\ell_w`,
+        rising from 0 to 1 with vanishing first and second derivatives at both ends. The
+        heights corrected are of order :math:`z^{(3)}\ell_w^3` (the heel is nearly flat
+        there), the tangent keeps unit length to second order in the slope corrected, and
+        the correction makes :math:`z^{(3)}(L)` more negative (the heel more admissible).
+        """
+        i = self.i
+        L = vals[0, i["L"]]
+        sig = self.bvp.sigma
+        # over the roll window, but at least the last three cells, so that the quintic is
+        # resolved by the elements (it is not in their space)
+        a = min(max(1.0 - self.opt.roll_window * self.Rc / L, 0.5), float(self.P.bounds[-4]))
+        ell = (1.0 - a) * L
+        u = np.clip((sig - a) / (1.0 - a), 0.0, 1.0)
+        phi = u**3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        dphi = 30.0 * u * u * (1.0 - u) ** 2 / ell                 # d phi / ds
+        zc = float(vals[-1, i["x2"]])
+        z1 = float(vals[-1, i["d2"]])
+        z2 = float(self._end_slope(vals[:, [i["d2"]]])[0, 0] / L)
+        ds = L * (sig - 1.0)
+        quad = zc + z1 * ds + 0.5 * z2 * ds**2
+        dquad = z1 + z2 * ds
+        vals[:, i["x2"]] -= quad * phi
+        vals[:, i["d2"]] -= dquad * phi + quad * dphi
 
     def _record_step(self, vals: np.ndarray, first: bool = False) -> None:
         i = self.i
@@ -690,9 +823,9 @@ class BeltSimulation:
     def _section(self, c: dict, cs: dict) -> None:
         """Poincare crossings (y upward through the section line), located on the dense output.
 
-        The section line y = const is the mean of y over the last ``6 T_c`` (the first time
-        after 3 T_c); it is moved, and the crossings forgotten, only when the orbit drifts
-        off it by more than a tenth of its lateral range (checked once a coiling period).
+        The section line y = const is the mean of y over [T_c, 3 T_c] after the start; a
+        return map needs a fixed line, so it is moved (and the crossings forgotten) only
+        when the orbit has not crossed it for 3 T_c (checked once a coiling period).
         """
         import bisect
 
@@ -700,15 +833,14 @@ class BeltSimulation:
         self._ycum.append(self._ycum[-1] + 0.5 * (y_last + cs["y"]) * (self.t - t_last))
         if self.t >= self._next_section_check:
             self._next_section_check = self.t + self.Tc
-            span = min(6 * self.Tc, self.t - self.t0 - self.Tc)
-            if span >= 2 * self.Tc:
+            span = min(2 * self.Tc, self.t - self.t0 - self.Tc)
+            last = self.crossings[-1][0] if self.crossings else self._section_set
+            stale = self.section is not None and last < self.t - 3 * self.Tc
+            if span >= 2 * self.Tc and (self.section is None or stale):
                 k = bisect.bisect_left(c["t"], self.t - span)
-                ymean = (self._ycum[-1] - self._ycum[k]) / (self.t - c["t"][k])
-                yr = c["y"][k:]
-                rng = max(yr) - min(yr) if yr else 0.0
-                if self.section is None or abs(ymean - self.section) > 0.1 * max(rng, 1e-12):
-                    self.section = ymean
-                    self.crossings = []
+                self.section = (self._ycum[-1] - self._ycum[k]) / (self.t - c["t"][k])
+                self._section_set = self.t
+                self.crossings = []
         if self.section is None:
             return
         y0, y1 = y_last - self.section, cs["y"] - self.section
@@ -743,6 +875,15 @@ class BeltSimulation:
                 d2 = _return_distance(cr[-2], cr[-2 - k], self.Rc)
                 self.best_return = min(self.best_return, max(d1, d2))
                 if max(d1, d2) < opt.return_tol:
+                    # the smallest period: a divisor of k whose returns are within a few
+                    # tolerances (the noise of the return map is that of the integration)
+                    for j in range(1, k):
+                        if k % j == 0 and all(_return_distance(cr[-1 - m], cr[-1 - m - j], self.Rc)
+                                              < 5 * opt.return_tol for m in range(k)):
+                            k = j
+                            break
+                    d1 = _return_distance(cr[-1], cr[-1 - k], self.Rc)
+                    d2 = _return_distance(cr[-2], cr[-2 - k], self.Rc)
                     self.k_period = k
                     self.period = cr[-1][0] - cr[-1 - k][0]
                     self.periodic_at = self.t
@@ -780,7 +921,8 @@ class BeltSimulation:
                        period=float(self.period), return_distance=ret,
                        signature=sig, t=self.t, steps=st.steps, rejected_steps=st.rejected,
                        touchdowns=sum(e.kind == "touchdown" for e in self.events),
-                       rolls=sum(e.kind == "roll" for e in self.events), mass_balance=self.max_mass_error,
+                       rolls=sum(e.kind == "roll" for e in self.events),
+                       sticks=sum(e.kind == "stick" for e in self.events), mass_balance=self.max_mass_error,
                        power_balance=self.max_power_error, max_penetration=self.max_penetration,
                        wall_time_s=wall, stats=st.as_dict(),
                        measure_from=float(self.periodic_at) if self.periodic_at is not None else np.nan)
@@ -830,7 +972,7 @@ class BeltSimulation:
             ck[f"contact_{k}"] = np.asarray(v)
         for k, v in self.trace.items():
             ck[f"trace_{k}"] = np.asarray(v)
-        ck["events"] = np.array([[("touchdown", "roll").index(e.kind), e.t, e.s, e.L_before, e.laid_length,
+        ck["events"] = np.array([[EVENT_KINDS.index(e.kind), e.t, e.s, e.L_before, e.laid_length,
                                   e.laid_volume, e.hanging_volume_change] for e in self.events]).reshape(-1, 7)
         ck["snapshot_t"] = np.array([s[0] for s in self.snapshots])
         ck["snapshot_vals"] = np.array([s[1] for s in self.snapshots]) if self.snapshots else np.zeros((0,))
@@ -849,7 +991,7 @@ class BeltSimulation:
         for k in self.trace:
             self.trace[k] = list(np.asarray(ck[f"trace_{k}"]))
         for row in np.asarray(ck["events"]).reshape(-1, 7):
-            self.events.append(BeltEvent(("touchdown", "roll")[int(row[0])], *map(float, row[1:])))
+            self.events.append(BeltEvent(EVENT_KINDS[int(row[0])], *map(float, row[1:])))
         vals = np.asarray(ck["snapshot_vals"])
         self.snapshots = [(float(t), vals[j]) for j, t in enumerate(np.asarray(ck["snapshot_t"]))]
         # the Poincare section history is rebuilt as the run goes on

@@ -67,8 +67,10 @@ def interval_mesh(nodes: np.ndarray, comm=None):
     from dolfinx import mesh as dmesh
     from mpi4py import MPI
 
+    from solver.fem_compat import element
+
     comm = MPI.COMM_SELF if comm is None else comm
     nodes = np.asarray(nodes, dtype=np.float64)
     cells = np.stack([np.arange(len(nodes) - 1), np.arange(1, len(nodes))], axis=1).astype(np.int64)
-    domain = ufl.Mesh(ufl.VectorElement("Lagrange", ufl.interval, 1))
+    domain = ufl.Mesh(element("Lagrange", "interval", 1, shape=(1,)))
     return dmesh.create_mesh(comm, cells, nodes.reshape(-1, 1), domain)

@@ -21,6 +21,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
+from solver.fem_compat import petsc_vec
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _count = itertools.count()
@@ -70,13 +71,13 @@ class SNESSolver:
     """
 
     def __init__(self, F, J, u, bcs, options=None, global_options=None):
-        from dolfinx.fem import petsc as fpetsc
+        from solver.fem_compat import petsc as fpetsc
 
         self._fp = fpetsc
         self.F, self.J, self.u, self.bcs = F, J, u, bcs
         self.b = fpetsc.create_vector(F)
         self.A = fpetsc.create_matrix(J)
-        self.x = self.u.vector.copy()
+        self.x = petsc_vec(self.u).copy()
         merged = dict(DEFAULT_OPTIONS)
         # Termination: a relative Newton step below 1e-11 (stol; with quadratic convergence
         # the next error is far below any discretisation error), or a residual at the
@@ -117,12 +118,12 @@ class SNESSolver:
 
     def _residual(self, snes, x, b):
         fp = self._fp
-        x.copy(self.u.vector)
-        self.u.vector.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        x.copy(petsc_vec(self.u))
+        petsc_vec(self.u).ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         with b.localForm() as bl:
             bl.set(0.0)
         fp.assemble_vector(b, self.F)
-        fp.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], scale=-1.0)
+        fp.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fp.set_bc(b, self.bcs, x, -1.0)
 
@@ -133,7 +134,7 @@ class SNESSolver:
 
     def residual_norm(self) -> float:
         """The residual norm at the current state of ``u``."""
-        self.u.vector.copy(self.x)
+        petsc_vec(self.u).copy(self.x)
         self._residual(self.snes, self.x, self.b)
         return float(self.b.norm())
 
@@ -162,8 +163,8 @@ class SNESSolver:
         return info
 
     def _solve_once(self) -> SolveInfo:
-        start = self.u.vector.copy()
-        self.u.vector.copy(self.x)
+        start = petsc_vec(self.u).copy()
+        petsc_vec(self.u).copy(self.x)
         self._history = []
         t0 = time.perf_counter()
         with np.errstate(all="ignore"):
@@ -175,10 +176,10 @@ class SNESSolver:
         ok = reason > 0 and np.all(np.isfinite(self.x.array))
         info = SolveInfo(bool(ok), _REASONS.get(reason, str(reason)), its, norm, dt, list(self._history))
         if ok:
-            self.x.copy(self.u.vector)
+            self.x.copy(petsc_vec(self.u))
         else:
-            start.copy(self.u.vector)
-        self.u.vector.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            start.copy(petsc_vec(self.u))
+        petsc_vec(self.u).ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         start.destroy()
         return info
 

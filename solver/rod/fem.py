@@ -45,6 +45,7 @@ class FirstOrderBVP:
         from dolfinx import mesh as dmesh
 
         from meshes.interval import interval_mesh
+        from solver.fem_compat import element, functionspace, locate_entities_boundary
 
         if degree < 1:
             raise ValueError(f"element degree must be >= 1, got {degree}")
@@ -54,13 +55,13 @@ class FirstOrderBVP:
         self.degree = degree
         self.nodes = np.asarray(nodes, dtype=float)
         self.mesh = interval_mesh(self.nodes)
-        el = ufl.VectorElement("Lagrange", ufl.interval, degree, dim=self.n)
-        self.V = fem.FunctionSpace(self.mesh, el)
+        el = element("Lagrange", "interval", degree, shape=(self.n,))
+        self.V = functionspace(self.mesh, el)
         self.u = fem.Function(self.V)
         self.v = ufl.TestFunction(self.V)
         fdim = 0
-        left = dmesh.locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 0.0))
-        right = dmesh.locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 1.0))
+        left = locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 0.0))
+        right = locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 1.0))
         facets = np.concatenate([left, right]).astype(np.int32)
         values = np.concatenate([np.full(len(left), NOZZLE), np.full(len(right), CONTACT)]).astype(np.int32)
         order = np.argsort(facets)
@@ -180,7 +181,7 @@ class FirstOrderBVP:
         X = np.linspace(0.0, 1.0, m).reshape(-1, 1)
         ncell = self.mesh.topology.index_map(1).size_local
         cells = np.arange(ncell, dtype=np.int32)
-        xs = self._expression(self._sigma_expr, X, m).eval(cells).reshape(ncell, m)
+        xs = self._expression(self._sigma_expr, X, m).eval(self.mesh, cells).reshape(ncell, m)
         order = np.argsort(xs[:, 0])
         keep = np.ones((ncell, m), dtype=bool)
         keep[:, -1] = False
@@ -188,7 +189,7 @@ class FirstOrderBVP:
         sig = xs[order][keep[order]]
         out = {}
         for nm, e in exprs.items():
-            val = self._expression(e, X, m).eval(cells)
+            val = self._expression(e, X, m).eval(self.mesh, cells)
             size = val.shape[1] // m
             val = val.reshape(ncell, m, size)[order][keep[order]]
             out[nm] = val[:, 0] if size == 1 else val
@@ -199,11 +200,11 @@ class FirstOrderBVP:
 
         The cache keeps the UFL object alive, so its id cannot be reused by another one.
         """
-        from dolfinx import fem
+        from solver.fem_compat import Expression
         key = ("expr", id(e), m)
         hit = self._compiled.get(key)
         if hit is None:
-            hit = self._compiled[key] = (e, fem.Expression(e, X))
+            hit = self._compiled[key] = (e, Expression(e, X))
         return hit[1]
 
     def integrate(self, expr, quadrature_degree: int | None = None) -> float:

@@ -83,7 +83,8 @@ def assemble_pencil(F, u, ut, bcs):
     """PETSc matrices A = dF/du and B = -dF/dut (Dirichlet rows: identity in A, zero in B)."""
     import ufl
     from dolfinx import fem
-    from dolfinx.fem import petsc as fpetsc
+
+    from solver.fem_compat import petsc as fpetsc
 
     V = u.function_space
     du = ufl.TrialFunction(V)

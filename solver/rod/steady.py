@@ -181,7 +181,8 @@ class SteadyCoiling:
 
     def vector(self):
         """The live PETSc solution vector."""
-        return self.bvp.u.vector
+        from solver.fem_compat import petsc_vec
+        return petsc_vec(self.bvp.u)
 
     def accept(self, info) -> SteadyResult:
         """Result of a converged state; raises SolveError if it is not physical."""

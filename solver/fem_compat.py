@@ -1,0 +1,124 @@
+"""What differs between the dolfinx versions this project runs on, in one place.
+
+Supported and tested: dolfinx 0.5.2 (Debian 12, UFL 2022.2, PETSc 3.18) and dolfinx 0.9.0
+(Debian 13, basix/FFCx 0.9, UFL 2024.2, PETSc 3.22). The rest of the code is written against
+the current API (the names below are dolfinx 0.9's); on an older dolfinx this module maps
+them onto the old one. Everything not listed here (``fem.form``, ``fem.Function``,
+``fem.Constant``, ``fem.dirichletbc``, ``fem.locate_dofs_topological``, ``mesh.create_mesh``,
+``mesh.meshtags``, ``fem.assemble_scalar``, ``Function.x.array``, SLEPc) is spelled the same
+in both and is used directly.
+
+========================================  ===================================  ============================
+here (dolfinx 0.9 name)                   dolfinx 0.9                          dolfinx 0.5
+========================================  ===================================  ============================
+``element(family, cell, k, shape)``       ``basix.ufl.element``                ``ufl.FiniteElement`` /
+                                                                               ``VectorElement`` /
+                                                                               ``TensorElement``
+``functionspace(mesh, element)``          ``fem.functionspace``                ``fem.FunctionSpace``
+``petsc_vec(u)``                          ``u.x.petsc_vec``                    ``u.vector``
+``petsc.apply_lifting(..., alpha=)``      ``fem.petsc.apply_lifting``          ``scale=`` instead of ``alpha=``
+``petsc.set_bc(b, bcs, x0, alpha)``       ``fem.petsc.set_bc``                 ``scale=`` instead of ``alpha=``
+``Expression(e, X).eval(mesh, cells)``    ``fem.Expression``                   ``eval(cells)``
+``locate_entities_boundary(m, d, f)``     needs the facet-cell connectivity    computes it itself
+========================================  ===================================  ============================
+
+Both versions use the same Lagrange variant for P_k (GLL-warped nodes), so the discrete
+spaces, the degrees of freedom and hence the numbers agree (checked in
+``tests/test_fem_compat.py``).
+"""
+from __future__ import annotations
+
+import types
+
+import dolfinx
+import numpy as np
+import ufl
+from dolfinx import fem as _fem
+from dolfinx import mesh as _mesh
+from dolfinx.fem import petsc as _petsc
+
+#: (major, minor, patch) of the dolfinx in use.
+DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:3] if p.isdigit())
+
+#: True on the old (0.5-style) API: ``ufl.FiniteElement``, ``fem.FunctionSpace``,
+#: ``Function.vector``. Decided by the API itself, not by the version number.
+LEGACY = not hasattr(_fem, "functionspace")
+
+if LEGACY:
+    _CELLS = {"interval": ufl.interval, "triangle": ufl.triangle, "tetrahedron": ufl.tetrahedron,
+              "quadrilateral": ufl.quadrilateral, "hexahedron": ufl.hexahedron}
+
+    def element(family: str, cell: str, degree: int, shape: tuple[int, ...] | None = None):
+        """A finite element (``basix.ufl.element`` of dolfinx 0.9, UFL elements on 0.5).
+
+        Args:
+            family: element family, e.g. ``"Lagrange"``, ``"DG"``.
+            cell: cell name, e.g. ``"interval"``.
+            degree: polynomial degree.
+            shape: value shape: None (scalar), ``(n,)`` (n components), ``(m, n)``.
+        """
+        c = _CELLS[cell]
+        if shape is None or shape == ():
+            return ufl.FiniteElement(family, c, degree)
+        if len(shape) == 1:
+            return ufl.VectorElement(family, c, degree, dim=shape[0])
+        return ufl.TensorElement(family, c, degree, shape=tuple(shape))
+
+    def functionspace(msh, el):
+        """The function space of ``el`` on ``msh`` (``fem.functionspace``)."""
+        return _fem.FunctionSpace(msh, el)
+
+    def petsc_vec(u):
+        """The PETSc vector sharing the degrees of freedom of Function ``u`` (``u.x.petsc_vec``)."""
+        return u.vector
+
+    def _apply_lifting(b, a, bcs, x0=(), alpha=1.0, constants=None, coeffs=None):
+        """``fem.petsc.apply_lifting`` with the 0.9 keyword ``alpha`` (0.5: ``scale``)."""
+        kw = {} if coeffs is None else {"coeffs": coeffs}
+        _petsc.apply_lifting(b, a, bcs=bcs, x0=list(x0), scale=alpha, **kw)
+
+    def _set_bc(b, bcs, x0=None, alpha=1.0):
+        """``fem.petsc.set_bc`` with the 0.9 keyword ``alpha`` (0.5: ``scale``)."""
+        _petsc.set_bc(b, bcs, x0, scale=alpha)
+
+    #: The assembly helpers of ``dolfinx.fem.petsc`` with 0.9 signatures.
+    petsc = types.SimpleNamespace(
+        create_vector=_petsc.create_vector, create_matrix=_petsc.create_matrix,
+        assemble_vector=_petsc.assemble_vector, assemble_matrix=_petsc.assemble_matrix,
+        apply_lifting=_apply_lifting, set_bc=_set_bc)
+
+    class Expression(_fem.Expression):
+        """``fem.Expression`` whose ``eval`` takes the mesh first, as in dolfinx 0.9."""
+
+        def eval(self, msh, entities, values=None) -> np.ndarray:  # noqa: D102  (as the base)
+            return super().eval(entities, values)
+
+    def locate_entities_boundary(msh, dim: int, marker) -> np.ndarray:
+        """Boundary entities of dimension ``dim`` where ``marker(x)`` holds."""
+        return _mesh.locate_entities_boundary(msh, dim, marker)
+
+else:
+    import basix.ufl
+
+    def element(family: str, cell: str, degree: int, shape: tuple[int, ...] | None = None):
+        """A finite element (``basix.ufl.element``); see the 0.5 branch for the arguments."""
+        return basix.ufl.element(family, cell, degree, shape=shape)
+
+    functionspace = _fem.functionspace
+
+    def petsc_vec(u):
+        """The PETSc vector sharing the degrees of freedom of Function ``u`` (``u.x.petsc_vec``)."""
+        return u.x.petsc_vec
+
+    petsc = _petsc
+    Expression = _fem.Expression
+
+    def locate_entities_boundary(msh, dim: int, marker) -> np.ndarray:
+        """Boundary entities of dimension ``dim`` where ``marker(x)`` holds.
+
+        dolfinx 0.9 finds the boundary from the facet-to-cell connectivity and no longer
+        builds it on demand; the exterior-facet integrals (``ds``) need it as well.
+        """
+        tdim = msh.topology.dim
+        msh.topology.create_connectivity(tdim - 1, tdim)
+        return _mesh.locate_entities_boundary(msh, dim, marker)

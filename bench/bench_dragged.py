@@ -91,7 +91,7 @@ def work_precision(quick: bool):
 def parallel(points: int):
     args = ["-m", "solver.case", "onset_map", "--H-min", "0.5", "--H-max", "1.4", "--points", str(points),
             "--no-progress", "--no-plots"]
-    env = dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
     runs = [("serial", [sys.executable, *args]), ("2 processes", [sys.executable, *args, "--workers", "2"])]
     mpirun = shutil.which("mpirun")
     if mpirun:

@@ -32,7 +32,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
+if sys.version_info < (3, 12):  # stdlib distutils: quiet JIT builds; Python >= 3.12 has none
+    os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
 
 from solver.rod import bvp_reference as ref  # noqa: E402
 from solver.rod.model import Thread  # noqa: E402

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "SETUPTOOLS_USE_DISTUTILS": "stdlib", "MPLBACKEND": "Agg", "PYVISTA_OFF_SCREEN": "true"}
+ENV = {**os.environ, "MPLBACKEND": "Agg", "PYVISTA_OFF_SCREEN": "true"}
 
 
 def run(*args, timeout=300):

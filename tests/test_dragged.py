@@ -188,7 +188,7 @@ def test_no_solution_found_is_reported():
 
 
 def _cli(*args, tmp):
-    env = dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYVISTA_OFF_SCREEN="true",
+    env = dict(os.environ, MPLBACKEND="Agg", PYVISTA_OFF_SCREEN="true",
                PYTHONPATH=str(ROOT))
     return subprocess.run([sys.executable, "-m", "solver.case", *args, "--out", str(tmp)], cwd=ROOT,
                           capture_output=True, text=True, env=env, timeout=600)

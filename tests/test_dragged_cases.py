@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _env():
-    return dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    return dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
 
 
 def _cli(*args, tmp, prefix=()):

@@ -166,7 +166,7 @@ def test_time_stepping_confirms_the_unstable_meander():
 # -- the case ------------------------------------------------------------------------------------------
 
 def _cli(*args, tmp):
-    env = dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
     return subprocess.run([sys.executable, "-m", "solver.case", *args, "--out", str(tmp)], cwd=ROOT,
                           capture_output=True, text=True, env=env, timeout=600)
 

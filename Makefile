@@ -8,7 +8,7 @@ PY    := $(VENV)/bin/python
 # The Debian release (12 bookworm: dolfinx 0.5.2; 13 trixie: dolfinx 0.9). Override with
 # `make DEBIAN_RELEASE=13 ...` on a derivative whose os-release says otherwise.
 DEBIAN_RELEASE ?= $(shell . /etc/os-release 2>/dev/null; \
-	case "$$VERSION_CODENAME" in bookworm) echo 12;; trixie) echo 13;; *) echo "$${VERSION_ID%%.*}";; esac)
+	case "$$VERSION_CODENAME" in (bookworm) echo 12;; (trixie) echo 13;; (*) echo "$${VERSION_ID%%.*}";; esac)
 
 # What a bare machine lacks besides the FEniCSx stack: certificates for pip, git, make,
 # venv, the C compiler and Python headers for the FFCx JIT (setuptools: cffi's build on

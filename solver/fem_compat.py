@@ -22,6 +22,11 @@ here (dolfinx 0.9 name)                   dolfinx 0.9                          d
 ``locate_entities_boundary(m, d, f)``     needs the facet-cell connectivity    computes it itself
 ========================================  ===================================  ============================
 
+PETSc objects made from a form by ``petsc.create_*`` / ``petsc.assemble_*`` keep the form's
+mesh alive: dolfinx 0.9 frees the mesh's duplicated MPI communicator with the mesh, and a
+matrix used after that (an eigenproblem's pencil returned from a function) crashes inside
+``MPI_Comm_dup`` (measured: SIGSEGV in ``EPSSolve``).
+
 Both versions use the same Lagrange variant for P_k (GLL-warped nodes), so the discrete
 spaces, the degrees of freedom and hence the numbers agree (checked in
 ``tests/test_fem_compat.py``).
@@ -81,11 +86,7 @@ if LEGACY:
         """``fem.petsc.set_bc`` with the 0.9 keyword ``alpha`` (0.5: ``scale``)."""
         _petsc.set_bc(b, bcs, x0, scale=alpha)
 
-    #: The assembly helpers of ``dolfinx.fem.petsc`` with 0.9 signatures.
-    petsc = types.SimpleNamespace(
-        create_vector=_petsc.create_vector, create_matrix=_petsc.create_matrix,
-        assemble_vector=_petsc.assemble_vector, assemble_matrix=_petsc.assemble_matrix,
-        apply_lifting=_apply_lifting, set_bc=_set_bc)
+    _lifting, _bc = _apply_lifting, _set_bc
 
     class Expression(_fem.Expression):
         """``fem.Expression`` whose ``eval`` takes the mesh first, as in dolfinx 0.9."""
@@ -110,7 +111,7 @@ else:
         """The PETSc vector sharing the degrees of freedom of Function ``u`` (``u.x.petsc_vec``)."""
         return u.x.petsc_vec
 
-    petsc = _petsc
+    _lifting, _bc = _petsc.apply_lifting, _petsc.set_bc
     Expression = _fem.Expression
 
     def locate_entities_boundary(msh, dim: int, marker) -> np.ndarray:
@@ -122,3 +123,22 @@ else:
         tdim = msh.topology.dim
         msh.topology.create_connectivity(tdim - 1, tdim)
         return _mesh.locate_entities_boundary(msh, dim, marker)
+
+
+def _owning(make):
+    """``make(form, ...)`` whose new PETSc object holds a reference to the form's mesh."""
+    def made(form, *args, **kwargs):
+        obj = make(form, *args, **kwargs)
+        msh = getattr(form, "mesh", None)
+        if msh is not None and obj is not form:
+            obj.setAttr("dolfinx_mesh", msh)   # released when the PETSc object is destroyed
+        return obj
+    made.__doc__ = make.__doc__
+    return made
+
+
+#: The assembly helpers of ``dolfinx.fem.petsc`` with dolfinx 0.9 signatures.
+petsc = types.SimpleNamespace(
+    create_vector=_owning(_petsc.create_vector), create_matrix=_owning(_petsc.create_matrix),
+    assemble_vector=_owning(_petsc.assemble_vector), assemble_matrix=_owning(_petsc.assemble_matrix),
+    apply_lifting=_lifting, set_bc=_bc)

@@ -143,3 +143,25 @@ def test_boundary_vertices_and_tagged_ds():
     x = ufl.SpatialCoordinate(msh)[0]
     assert abs(fem.assemble_scalar(fem.form((1.0 + x) * ds(1))) - 1.0) < 1e-14
     assert abs(fem.assemble_scalar(fem.form((1.0 + x) * ds(2))) - 2.0) < 1e-14
+
+
+def test_matrix_outlives_its_mesh():
+    # dolfinx 0.9 frees a mesh's MPI communicator with the mesh; a matrix used afterwards
+    # (a pencil returned from a function) crashed in MatCreateVecs before fem_compat made the
+    # PETSc objects hold their mesh.
+    import gc
+
+    def mass_matrix():
+        msh = interval_mesh(np.linspace(0.0, 1.0, 6))
+        V = fc.functionspace(msh, fc.element("Lagrange", "interval", 1))
+        return fc.petsc.assemble_matrix(fem.form(ufl.TrialFunction(V) * ufl.TestFunction(V) * ufl.dx))
+
+    M = mass_matrix()
+    gc.collect()
+    M.assemble()
+    x, y = M.createVecs()
+    x.set(1.0)
+    M.mult(x, y)
+    assert abs(y.sum() - 1.0) < 1e-14        # the entries of the mass matrix sum to |[0, 1]|
+    for obj in (M, x, y):
+        obj.destroy()

@@ -88,7 +88,10 @@ def test_symmetry_split_and_out_of_plane_onset_mode(stab40):
     """The pencil is block diagonal in the two families; the onset-type mode is purely out of plane."""
     assert stab40.coupling() == 0.0
     err, n = stab40.split_check()
-    assert n >= 20 and err < 1e-6
+    # The worst pairs are an ill-conditioned cluster near Re = -0.5, fixed by round-off only to
+    # about 1e-6 (measured 5.6e-7 on dolfinx 0.5.2, 1.1e-6 on 0.9, the same cluster 9e-7 apart
+    # between them); a coupling between the families would move eigenvalues by far more.
+    assert n >= 20 and err < 1e-5
     sp = stab40.spectrum(vectors=True)
     lead = sp.leading("out", oscillatory=True)
     assert lead.real > 0 and abs(lead.imag) > 1.0           # at V = 0.05 < V_c: a growing meander

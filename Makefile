@@ -45,7 +45,7 @@ $(VENV)/.stamp: requirements/common.txt requirements/debian$(DEBIAN_RELEASE).txt
 	if [ -n "$$missing" ]; then \
 	  echo "installing Debian $(DEBIAN_RELEASE) packages:" $$missing; \
 	  if [ "$$(id -u)" != 0 ]; then echo "make setup: apt-get needs root; missing:" $$missing >&2; exit 2; fi; \
-	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing >/dev/null; \
 	fi
 	/usr/bin/python3 -m venv --system-site-packages $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -c constraints/debian$(DEBIAN_RELEASE).txt \

@@ -28,8 +28,9 @@ ifeq ($(DEBIAN_RELEASE),12)
 export SETUPTOOLS_USE_DISTUTILS := stdlib
 endif
 ifeq ($(DEBIAN_RELEASE),13)
-# no display: run under a private Xvfb that xvfb-run starts and stops
-HEADLESS := $(if $(DISPLAY),,xvfb-run -a -s "-screen 0 1280x1024x24")
+# no display: run under a private Xvfb that xvfb-run starts and stops (no abstract socket:
+# an Xvfb of another root on the same display number must not be reached by mistake)
+HEADLESS := $(if $(DISPLAY),,xvfb-run -a -s "-nolisten local -screen 0 1280x1024x24")
 endif
 export PYVISTA_OFF_SCREEN := true
 export MPLBACKEND := Agg

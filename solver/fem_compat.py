@@ -5,8 +5,8 @@ Supported and tested: dolfinx 0.5.2 (Debian 12, UFL 2022.2, PETSc 3.18) and dolf
 the current API (the names below are dolfinx 0.9's); on an older dolfinx this module maps
 them onto the old one. Everything not listed here (``fem.form``, ``fem.Function``,
 ``fem.Constant``, ``fem.dirichletbc``, ``fem.locate_dofs_topological``, ``mesh.create_mesh``,
-``mesh.meshtags``, ``fem.assemble_scalar``, ``Function.x.array``, SLEPc) is spelled the same
-in both and is used directly.
+``mesh.meshtags``, ``mesh.locate_entities_boundary``, ``fem.assemble_scalar``,
+``Function.x.array``, SLEPc) is spelled the same in both and is used directly.
 
 ========================================  ===================================  ============================
 here (dolfinx 0.9 name)                   dolfinx 0.9                          dolfinx 0.5
@@ -19,7 +19,6 @@ here (dolfinx 0.9 name)                   dolfinx 0.9                          d
 ``petsc.apply_lifting(..., alpha=)``      ``fem.petsc.apply_lifting``          ``scale=`` instead of ``alpha=``
 ``petsc.set_bc(b, bcs, x0, alpha)``       ``fem.petsc.set_bc``                 ``scale=`` instead of ``alpha=``
 ``Expression(e, X).eval(mesh, cells)``    ``fem.Expression``                   ``eval(cells)``
-``locate_entities_boundary(m, d, f)``     needs the facet-cell connectivity    computes it itself
 ========================================  ===================================  ============================
 
 PETSc objects made from a form by ``petsc.create_*`` / ``petsc.assemble_*`` keep the form's
@@ -39,7 +38,6 @@ import dolfinx
 import numpy as np
 import ufl
 from dolfinx import fem as _fem
-from dolfinx import mesh as _mesh
 from dolfinx.fem import petsc as _petsc
 
 #: (major, minor, patch) of the dolfinx in use.
@@ -94,10 +92,6 @@ if LEGACY:
         def eval(self, msh, entities, values=None) -> np.ndarray:  # noqa: D102  (as the base)
             return super().eval(entities, values)
 
-    def locate_entities_boundary(msh, dim: int, marker) -> np.ndarray:
-        """Boundary entities of dimension ``dim`` where ``marker(x)`` holds."""
-        return _mesh.locate_entities_boundary(msh, dim, marker)
-
 else:
     import basix.ufl
 
@@ -113,16 +107,6 @@ else:
 
     _lifting, _bc = _petsc.apply_lifting, _petsc.set_bc
     Expression = _fem.Expression
-
-    def locate_entities_boundary(msh, dim: int, marker) -> np.ndarray:
-        """Boundary entities of dimension ``dim`` where ``marker(x)`` holds.
-
-        dolfinx 0.9 finds the boundary from the facet-to-cell connectivity and no longer
-        builds it on demand; the exterior-facet integrals (``ds``) need it as well.
-        """
-        tdim = msh.topology.dim
-        msh.topology.create_connectivity(tdim - 1, tdim)
-        return _mesh.locate_entities_boundary(msh, dim, marker)
 
 
 def _owning(make):

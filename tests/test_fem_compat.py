@@ -10,6 +10,7 @@ import pytest
 ufl = pytest.importorskip("ufl")
 fc = pytest.importorskip("solver.fem_compat")
 from dolfinx import fem  # noqa: E402
+from dolfinx import mesh as dmesh  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
 
 from meshes.interval import interval_mesh  # noqa: E402
@@ -61,7 +62,7 @@ def _poisson(g0=0.3):
     msh = interval_mesh(np.linspace(0.0, 1.0, 7))
     V = fc.functionspace(msh, fc.element("Lagrange", "interval", 2))
     u, v = fem.Function(V), ufl.TestFunction(V)
-    left = fc.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 0.0))
+    left = dmesh.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 0.0))
     dofs = fem.locate_dofs_topological(V, 0, left)
     bc = fem.dirichletbc(fem.Constant(msh, PETSc.ScalarType(g0)), dofs, V)
     ds = ufl.Measure("ds", domain=msh)
@@ -132,10 +133,9 @@ def test_expression_eval_takes_the_mesh():
 
 def test_boundary_vertices_and_tagged_ds():
     msh = interval_mesh(np.linspace(0.0, 1.0, 9))
-    left = fc.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 0.0))
-    right = fc.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 1.0))
+    left = dmesh.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 0.0))
+    right = dmesh.locate_entities_boundary(msh, 0, lambda x: np.isclose(x[0], 1.0))
     assert len(left) == 1 and len(right) == 1
-    from dolfinx import mesh as dmesh
     facets = np.array(sorted([left[0], right[0]]), dtype=np.int32)
     values = np.where(facets == left[0], 1, 2).astype(np.int32)
     tags = dmesh.meshtags(msh, 0, facets, values)

@@ -45,7 +45,7 @@ class FirstOrderBVP:
         from dolfinx import mesh as dmesh
 
         from meshes.interval import interval_mesh
-        from solver.fem_compat import element, functionspace, locate_entities_boundary
+        from solver.fem_compat import element, functionspace
 
         if degree < 1:
             raise ValueError(f"element degree must be >= 1, got {degree}")
@@ -60,8 +60,8 @@ class FirstOrderBVP:
         self.u = fem.Function(self.V)
         self.v = ufl.TestFunction(self.V)
         fdim = 0
-        left = locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 0.0))
-        right = locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 1.0))
+        left = dmesh.locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 0.0))
+        right = dmesh.locate_entities_boundary(self.mesh, fdim, lambda x: np.isclose(x[0], 1.0))
         facets = np.concatenate([left, right]).astype(np.int32)
         values = np.concatenate([np.full(len(left), NOZZLE), np.full(len(right), CONTACT)]).astype(np.int32)
         order = np.argsort(facets)

@@ -75,10 +75,9 @@ if LEGACY:
         """The PETSc vector sharing the degrees of freedom of Function ``u`` (``u.x.petsc_vec``)."""
         return u.vector
 
-    def _apply_lifting(b, a, bcs, x0=(), alpha=1.0, constants=None, coeffs=None):
+    def _apply_lifting(b, a, bcs, x0=(), alpha=1.0):
         """``fem.petsc.apply_lifting`` with the 0.9 keyword ``alpha`` (0.5: ``scale``)."""
-        kw = {} if coeffs is None else {"coeffs": coeffs}
-        _petsc.apply_lifting(b, a, bcs=bcs, x0=list(x0), scale=alpha, **kw)
+        _petsc.apply_lifting(b, a, bcs=bcs, x0=list(x0), scale=alpha)
 
     def _set_bc(b, bcs, x0=None, alpha=1.0):
         """``fem.petsc.set_bc`` with the 0.9 keyword ``alpha`` (0.5: ``scale``)."""

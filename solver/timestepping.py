@@ -46,6 +46,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
+from solver.fem_compat import petsc_vec
 
 
 @dataclass
@@ -102,9 +103,9 @@ class TSIntegrator:
                  newton_kappa: float = 0.1):
         import ufl
         from dolfinx import fem
-        from dolfinx.fem import petsc as fpetsc
 
         from solver.errors import ParameterError
+        from solver.fem_compat import petsc as fpetsc
 
         self._fp = fpetsc
         self.u, self.ut, self.bcs = u, ut, bcs
@@ -173,7 +174,7 @@ class TSIntegrator:
         self.ts.getSNES().setConvergenceTest(self._converged)
         # TS owns its solution vector; the Function is loaded from it for each assembly and
         # after each step (the callbacks overwrite the Function with stage values)
-        self.y = self.u.vector.copy()
+        self.y = petsc_vec(self.u).copy()
         self.ts.setSolution(self.y)
         self._last = (None, None)
 
@@ -183,13 +184,13 @@ class TSIntegrator:
         fp = self._fp
         if self.at_time is not None:
             self.at_time(t)
-        x.copy(self.u.vector)
-        xdot.copy(self.ut.vector)
+        x.copy(petsc_vec(self.u))
+        xdot.copy(petsc_vec(self.ut))
         self._last = (x, xdot)
         with F.localForm() as fl:
             fl.set(0.0)
         fp.assemble_vector(F, self.F_form)
-        fp.apply_lifting(F, [self.J_form], bcs=[self.bcs], x0=[x], scale=-1.0)
+        fp.apply_lifting(F, [self.J_form], bcs=[self.bcs], x0=[x], alpha=-1.0)
         F.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fp.set_bc(F, self.bcs, x, -1.0)
         self.stats.residuals += 1
@@ -205,8 +206,8 @@ class TSIntegrator:
         t0 = time.perf_counter()
         if self.at_time is not None:
             self.at_time(t)
-        x.copy(self.u.vector)
-        xdot.copy(self.ut.vector)
+        x.copy(petsc_vec(self.u))
+        xdot.copy(petsc_vec(self.ut))
         self.shift.value = a
         A.zeroEntries()
         self._fp.assemble_matrix(A, self.J_form, bcs=self.bcs)
@@ -273,7 +274,7 @@ class TSIntegrator:
                 self.ts.step()
         except PETSc.Error as e:
             keep.copy(self.y)
-            self.y.copy(self.u.vector)
+            self.y.copy(petsc_vec(self.u))
             self.ts.setTime(t_keep)
             raise SolveError(f"time step from t={t_keep:.6g} failed in PETSc TS (error code {e.ierr}; "
                              f"last step {self.dt:.3g}, {self.ts.getStepRejections() - rej0} rejected attempts)",
@@ -282,9 +283,9 @@ class TSIntegrator:
             keep.destroy()
         reason = self.ts.getConvergedReason()
         if reason < 0:
-            self.y.copy(self.u.vector)
+            self.y.copy(petsc_vec(self.u))
             raise SolveError(f"time step from t={t_keep:.6g} failed: TS reason {reason}", str(reason))
-        self.y.copy(self.u.vector)
+        self.y.copy(petsc_vec(self.u))
         self._load_rate()
         st = self.stats
         rej = self.ts.getStepRejections() - rej0
@@ -305,7 +306,7 @@ class TSIntegrator:
         """
         x, xdot = self._last
         if x is not None and np.array_equal(x.getArray(), self.y.getArray()):
-            xdot.copy(self.ut.vector)
+            xdot.copy(petsc_vec(self.ut))
             return
         self.ut.x.array[:] = self.rate(self.time)
 
@@ -339,7 +340,7 @@ class TSIntegrator:
     def residual_norm(self) -> float:
         """The norm of F(y, ydot) at the current state with the time derivative last used."""
         F = self.b.duplicate()
-        x, xdot = self.u.vector.copy(), self.ut.vector.copy()
+        x, xdot = petsc_vec(self.u).copy(), petsc_vec(self.ut).copy()
         self._ifunction(self.ts, self.time, x, xdot, F)
         x.destroy()
         xdot.destroy()

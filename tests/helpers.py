@@ -11,9 +11,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: The environment of a case run by a test: off-screen pictures, quiet JIT, the project importable.
-ENV = {**os.environ, "SETUPTOOLS_USE_DISTUTILS": "stdlib", "MPLBACKEND": "Agg", "PYVISTA_OFF_SCREEN": "true",
-       "PYTHONPATH": str(ROOT)}
+#: The environment of a case run by a test: off-screen pictures, quiet JIT (stdlib distutils,
+#: which exists only before Python 3.12: see conftest.py), the project importable.
+ENV = {**os.environ, "MPLBACKEND": "Agg", "PYVISTA_OFF_SCREEN": "true", "PYTHONPATH": str(ROOT)}
+if sys.version_info < (3, 12):
+    ENV["SETUPTOOLS_USE_DISTUTILS"] = "stdlib"
 
 
 def case_command(*args) -> list[str]:

@@ -40,7 +40,7 @@ SEGFAULT = f"{sys.executable} -c 'import os, signal; os.kill(os.getpid(), signal
 
 
 def _env(**extra):
-    return dict(os.environ, SETUPTOOLS_USE_DISTUTILS="stdlib", MPLBACKEND="Agg", PYTHONPATH=str(ROOT), **extra)
+    return dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT), **extra)
 
 
 def _run(module, *args, env=None, timeout=600):

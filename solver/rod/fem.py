@@ -45,6 +45,7 @@ class FirstOrderBVP:
         from dolfinx import mesh as dmesh
 
         from meshes.interval import interval_mesh
+        from solver.fem_compat import element, functionspace
 
         if degree < 1:
             raise ValueError(f"element degree must be >= 1, got {degree}")
@@ -54,8 +55,8 @@ class FirstOrderBVP:
         self.degree = degree
         self.nodes = np.asarray(nodes, dtype=float)
         self.mesh = interval_mesh(self.nodes)
-        el = ufl.VectorElement("Lagrange", ufl.interval, degree, dim=self.n)
-        self.V = fem.FunctionSpace(self.mesh, el)
+        el = element("Lagrange", "interval", degree, shape=(self.n,))
+        self.V = functionspace(self.mesh, el)
         self.u = fem.Function(self.V)
         self.v = ufl.TestFunction(self.V)
         fdim = 0
@@ -100,7 +101,8 @@ class FirstOrderBVP:
     @property
     def vec(self):
         """The PETSc vector of the unknowns (the live solution)."""
-        return self.u.vector
+        from solver.fem_compat import petsc_vec
+        return petsc_vec(self.u)
 
     def constant(self, value: float):
         """A dolfinx Constant on this mesh (changing it needs no recompilation)."""
@@ -212,7 +214,7 @@ class FirstOrderBVP:
         X = np.linspace(0.0, 1.0, m).reshape(-1, 1)
         ncell = self.mesh.topology.index_map(1).size_local
         cells = np.arange(ncell, dtype=np.int32)
-        xs = self._expression(self._sigma_expr, X, m).eval(cells).reshape(ncell, m)
+        xs = self._expression(self._sigma_expr, X, m).eval(self.mesh, cells).reshape(ncell, m)
         order = np.argsort(xs[:, 0])
         keep = np.ones((ncell, m), dtype=bool)
         keep[:, -1] = False
@@ -220,7 +222,7 @@ class FirstOrderBVP:
         sig = xs[order][keep[order]]
         out = {}
         for nm, e in exprs.items():
-            val = self._expression(e, X, m).eval(cells)
+            val = self._expression(e, X, m).eval(self.mesh, cells)
             size = val.shape[1] // m
             val = val.reshape(ncell, m, size)[order][keep[order]]
             out[nm] = val[:, 0] if size == 1 else val
@@ -231,11 +233,11 @@ class FirstOrderBVP:
 
         The cache keeps the UFL object alive, so its id cannot be reused by another one.
         """
-        from dolfinx import fem
+        from solver.fem_compat import Expression
         key = ("expr", id(e), m)
         hit = self._compiled.get(key)
         if hit is None:
-            hit = self._compiled[key] = (e, fem.Expression(e, X))
+            hit = self._compiled[key] = (e, Expression(e, X))
         return hit[1]
 
     def integrate(self, expr, quadrature_degree: int | None = None) -> float:

@@ -153,7 +153,7 @@ def plot_map(folder: Path) -> Path:
     H_in = summ.get("inertia_height_si")
     if H_in is not None:
         ax.axhline(1e3 * H_in, color="#9e0142", lw=1.0, ls=":", label="inertia not negligible above")
-    handles = [Patch(color=_pattern_color(p), label=p) for p in names]
+    handles = [Patch(facecolor=_pattern_color(p), edgecolor="0.5", label=p) for p in names]
     if hyst.any():
         handles.append(Patch(facecolor="none", hatch="///", label="two patterns coexist (hysteresis)"))
     h2, l2 = ax.get_legend_handles_labels()

@@ -337,7 +337,8 @@ class GMTable:
         """The window of v around ``q`` where the up and down sweeps lay different patterns.
 
         Resolved to the grid step: the run of grid values at which the two sweeps differ
-        that contains ``q`` or is next to it; None where they agree.
+        that contains ``q`` or is next to it, extended half-way to the neighbouring values
+        (:meth:`edges`); None where they agree.
         """
         pu, _, _ = self.lookup(np.array([q]), "up")
         pd, _, _ = self.lookup(np.array([q]), "down")
@@ -354,7 +355,7 @@ class GMTable:
             lo -= 1
         while hi < self.v.size - 1 and differ[hi + 1]:
             hi += 1
-        return {"v": [float(self.v[lo]), float(self.v[hi])], "up": str(pu[0]), "down": str(pd[0])}
+        return {"v": list(self.edges((lo, hi))), "up": str(pu[0]), "down": str(pd[0])}
 
     def runs(self, pattern: str, which: str = "up") -> list[tuple[int, int]]:
         """Index ranges (first, last) of the grid runs where a sweep lays ``pattern``."""
@@ -434,9 +435,24 @@ def describe(model, orb, reached_by: str) -> Stitch:
         return Stitch("straight", model.v, None, 0.0, reached_by)
     pattern, _ = name_orbit(model, orb, crossings=False)
     _, traj = orbit_trajectory(model, orb, 1, points_per_period=4000)
-    width = float(np.ptp(traj[:, 1]))
+    width = extent(traj[:-1, 1])
     return Stitch(pattern, model.v, float(orb.T), width, reached_by,
                   [float(abs(m)) for m in orb.multipliers], orb)
+
+
+def extent(y: np.ndarray) -> float:
+    """The range (max minus min) of a smooth periodic signal sampled uniformly over one period.
+
+    Each extremum is refined by the parabola through the sample and its two neighbours, so
+    the error is O(h^3) in the step instead of the O(h^2) of the samples themselves.
+    """
+    def peak(z):
+        i = int(np.argmax(z))
+        a, b, c = z[i - 1], z[i], z[(i + 1) % z.size]
+        den = a - 2 * b + c
+        return b if den == 0 else b - 0.125 * (c - a) ** 2 / den
+
+    return float(peak(y) + peak(-y))
 
 
 def trace_of(table: GMTable, st: Stitch, periods: int):

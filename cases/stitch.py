@@ -28,7 +28,7 @@ wide: a warning), and the reliance on the GM alone. Each is in ``thin_ice`` and,
 crossed, in ``warnings``.
 
 Writes ``summary.json``, ``params.json``, ``speeds.csv`` (the GM's patterns against belt speed
-at this height, up and down), ``trace.csv`` (the deposited trace, m, belt frame),
+at this height: up, down, and the branches neither sweep meets), ``trace.csv`` (the deposited trace, m, belt frame),
 ``orbit.csv`` (the contact point over one period, m, nozzle frame), ``design.csv`` (with
 ``--design``: every setting found), ``stitch.png`` (the trace to scale, in mm) and
 ``speeds.png`` (pattern, wavelength and period against belt speed).
@@ -309,6 +309,17 @@ def _write_speeds(folder, table, coil, sc):
         cols[f"pattern{tag}"] = pats
         for k in ("period_si", "wavelength_si", "width_si"):
             cols[k.replace("_si", f"{tag}_si")] = si[k]
+    # the attractors neither sweep meets (the W-pattern), where they exist
+    pats = np.full(table.v.size, "", dtype=object)
+    T, W = np.full(table.v.size, np.nan), np.full(table.v.size, np.nan)
+    for b in table.others:
+        free = [j for j in b["index"] if pats[j] == ""]
+        sel = [b["index"].index(j) for j in free]
+        pats[free], T[free], W[free] = b["pattern"], b["T"][sel], b["width"][sel]
+    si = stitch_si(coil.R_c, coil.U_c, sc, table.v, T, W)
+    cols["pattern_other"] = pats
+    for k in ("period_si", "wavelength_si", "width_si"):
+        cols[k.replace("_si", "_other_si")] = si[k]
     write_columns(folder / "speeds.csv", cols)
 
 

@@ -91,12 +91,16 @@ def plot_speeds(folder: Path) -> Path:
     plt = pyplot()
     fig, axs = plt.subplots(3, 1, figsize=(8.5, 8.0), sharex=True)
     V = 1e3 * sp["V_si"]
-    for tag, ls in (("", "-"), ("_down", "--")):
+    for tag, ls in (("", "-"), ("_down", "--"), ("_other", ":")):
+        if f"pattern{tag}" not in sp:
+            continue
         pats = sp[f"pattern{tag}"]
         for i, j in _runs(list(pats)):
+            if str(pats[i]) in ("", "nan"):
+                continue
             sl = slice(i, j)
             c = _pattern_color(pats[i])
-            lab = str(pats[i]) if tag == "" else None
+            lab = str(pats[i]) if tag == "" or (tag == "_other" and str(pats[i]) not in sp["pattern"]) else None
             axs[0].plot(V[sl], 1e3 * sp[f"wavelength{tag}_si"][sl], ls, color=c, lw=1.6, label=lab)
             axs[1].plot(V[sl], sp[f"period{tag}_si"][sl], ls, color=c, lw=1.6)
             axs[2].plot(V[sl], 1e3 * sp[f"width{tag}_si"][sl], ls, color=c, lw=1.6)
@@ -115,7 +119,7 @@ def plot_speeds(folder: Path) -> Path:
         a.grid(alpha=0.3)
     H = summ.get("H_si") or summ["coil_si"]["H_si"]
     return save(fig, folder / "speeds.png", f"patterns at height {_mm(H)}: belt speeding up (solid), slowing "
-                "down (dashed); vertical line: the setting", dpi=110)
+                "down (dashed), other starts (dotted); vertical line: the setting", dpi=110)
 
 
 def plot_map(folder: Path) -> Path:
@@ -151,11 +155,14 @@ def plot_map(folder: Path) -> Path:
     ax.set_xlim(X.min(), X.max())
     ax.set_ylim(Y.min(), Y.max())
     H_in = summ.get("inertia_height_si")
-    if H_in is not None:
+    if H_in is not None and 1e3 * H_in > Y.min():
         ax.axhline(1e3 * H_in, color="#9e0142", lw=1.0, ls=":", label="inertia not negligible above")
+    elif H_in is not None:
+        ax.text(0.99, 0.01, "inertia not negligible anywhere on this map", transform=ax.transAxes, ha="right",
+                va="bottom", fontsize=8, color="#9e0142", bbox=dict(facecolor="white", alpha=0.8, lw=0))
     handles = [Patch(facecolor=_pattern_color(p), edgecolor="0.5", label=p) for p in names]
     if hyst.any():
-        handles.append(Patch(facecolor="none", hatch="///", label="two patterns coexist (hysteresis)"))
+        handles.append(Patch(facecolor="none", hatch="///", label="two patterns coexist"))
     h2, l2 = ax.get_legend_handles_labels()
     ax.legend(handles + h2, [h.get_label() for h in handles] + l2, fontsize=8, loc="upper left",
               bbox_to_anchor=(1.01, 1.0))

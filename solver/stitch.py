@@ -24,22 +24,23 @@ above a belt moving at :math:`V^*`:
    (no period, width 0): the GM has the straight pattern at :math:`v = 1` only.
 
 Thin ice: each prediction carries the criteria below, their values and a warning when one
-is crossed (:func:`thin_ice`). The thresholds come from FE comparisons made on eleven
-threads (0.014 <= H <= 1.2; table in ``docs/stitch.md``).
+is crossed (:func:`thin_ice`). The thresholds come from the FE comparisons tabulated at
+the end of this docstring.
 
 * Inertia (the seed's model and the GM are quasi-static). Criterion: the ratio of the
   inertial force to the viscous bending force in the coil, per unit volume
-  :math:`(U_c^2/R_c) / (\nu a_c^2 U_c/R_c^4) = U_c R_c^3/(\nu a_c^2)` (the boundary between
-  Ribe's viscous and inertial coiling). Above 5e-3 the inertial coil's :math:`R_c` differs
-  by a few % (measured: 0.4 % at 2.2e-3, 3.7 % at 7e-3, 33 % at 4.2e-2). ``stitch`` also
-  solves the coil with inertia at that one height and reports the change of
-  :math:`U_c, R_c, \Omega_c` and the stitch predicted with the inertial scales; more than
-  2 % is a warning (a stitch's wavelength scales with :math:`R_c`).
+  :math:`(U_c^2/R_c) / (\nu a_c^2 U_c/R_c^4) = U_c R_c^3/(\nu a_c^2)` (viscous against
+  inertial coiling). It orders the measured changes better than the
+  Froude number :math:`U_c^2/(g R_c)` does. Above 5e-3 the inertial coil's :math:`R_c`
+  differs by a few %. ``stitch`` also solves the coil with inertia at that one height and
+  reports the change of :math:`U_c, R_c, \Omega_c` and the stitch predicted with the
+  inertial scales; more than 2 % is a warning (a stitch's wavelength scales with
+  :math:`R_c`).
 * Surface tension (the GM's curvature law was fitted without it). Criterion: the inverse
-  capillary number at the contact, :math:`\gamma/(\rho\nu U_c)`. Measured: 0.7-5 % change in
-  :math:`U_c` at 1e-3, 7-60 % at 1e-2. With :math:`\gamma` given, the FE includes the term
-  and ``stitch`` reports the change against the same thread without it; without
-  :math:`\gamma`, the surface tension at which the criterion reaches 1e-3 is reported.
+  capillary number at the contact, :math:`\gamma/(\rho\nu U_c)`; above 1e-3 the coil
+  changes by a few %. With :math:`\gamma` given, the FE includes the term and ``stitch``
+  reports the change against the same thread without it; without :math:`\gamma`, the
+  surface tension at which the criterion reaches 1e-3 is reported.
 * Nozzle too close: below some height no steady coil exists. Going down in H the FE coil
   shrinks until its branch folds back, and just before the fold its radius falls below
   the thread's: a coil with :math:`R_c < a_c` counts as none (:func:`coil_exists`).
@@ -50,6 +51,31 @@ threads (0.014 <= H <= 1.2; table in ``docs/stitch.md``).
   :math:`0 < V/U_c < 0.4` (translated coiling, seed Fig. 4); every prediction says where it
   stands from there. Near :math:`v = 1` the FE rod's onset of meandering lies at
   :math:`V_c/U_c = 0.968..0.990` (``meander_onset``, 0.5 <= H <= 1.4), not at the GM's 1.
+* Several attracting patterns: past the alternating loops' fold (v = 0.555) both the
+  W-pattern and the meanders attract, and which one a speeding-up belt reaches depends on
+  how it speeds up (the up sweep lands on the meanders with steps of 0.005 in v, on the
+  W-pattern with steps of 0.01). Every coexisting pattern is listed with a warning.
+
+FE comparisons behind the thresholds (P3, 60 cells, glued contact; dimensionless H, a0,
+U0; relative change of the coil when the term is switched on):
+
+=====  ======  =======  =================  ===========  ===========
+H      a0      U0       U_c R_c^3/a_c^2    dU_c         dR_c
+=====  ======  =======  =================  ===========  ===========
+0.014  2.3e-4  5.5e-4   6.8e-5             0.00 %       +0.02 %
+0.3    0.05    0.05     2.2e-3             +0.02 %      +0.43 %
+0.2    0.01    0.01     2.7e-3             +0.05 %      +0.97 %
+0.5    0.03    0.003    7.0e-3             +0.27 %      +3.7 %
+0.5    0.05    0.05     1.6e-2             +0.01 %      +4.0 %
+0.8    0.03    0.003    4.2e-2             +0.77 %      +33 %
+1.0    0.05    0.05     9.4e-2             -0.32 %      +47 %
+1.2    0.03    0.003    0.21               -3.7 %       +35 %
+=====  ======  =======  =================  ===========  ===========
+
+Surface tension (same threads; gamma in units rho nu^(4/3) g^(1/3)): gamma/U_c =
+7.3e-4, 1.2e-3, 1.6e-3, 1.9e-3 changed U_c by -0.7, -2.7, -0.7, -4.9 %; 4.6e-3, 7.3e-3,
+7.6e-3, 1.2e-2, 1.6e-2 by -4.7, -7.1, -6.2, -25, -7.0 %; 1.9e-2 to 0.16 by -41 to -61 %.
+R_c changes less (below a tenth of the U_c change at the small ratios).
 """
 from __future__ import annotations
 
@@ -680,7 +706,7 @@ def thin_ice(coil: Coil, v: float, sc: Scales, *, gamma: float = 0.0, rho: float
     nozzle = {"criterion": "R_c/a_c: coil radius over thread radius at the contact", "R_c_over_a_c": slender,
               "threshold": SLENDER_WARN, "coil_exists": True}
     if slender < SLENDER_WARN:
-        warns.append(f"the coil is only {slender:.2g} thread radii wide (R_c/a_c < {SLENDER_WARN:g}): the nozzle is "
+        warns.append(f"the coil is only {slender:.3g} thread radii wide (R_c/a_c < {SLENDER_WARN:g}): the nozzle is "
                      "close to the belt for a slender coil; FE and GM are rough here"
                      + (" (the coil is narrower than the thread)" if slender < 1 else ""))
     inside_v = GM_FIT_V[0] <= v <= GM_FIT_V[1]

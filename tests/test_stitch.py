@@ -1,8 +1,7 @@
 """The SI stitch predictor (``stitch``, ``stitch_map``, :mod:`solver.stitch`): units, lookups, design, bad input.
 
-Runs are kept cheap: 30 P3 cells (U_c to about 1e-8, see the cell study in
-``docs/stitch.md``), GM sweeps on 41 or 101 values of v, no inertia check unless it is the
-point of the test.
+Runs are kept cheap: 30 P3 cells (U_c to about 1e-8 against 160 cells), GM sweeps on 41
+or 101 values of v, no inertia check unless it is the point of the test.
 """
 import json
 import math
@@ -264,21 +263,45 @@ def test_nozzle_too_close_is_an_error_naming_the_height(tmp_path):
     assert not out.exists()
 
 
+def _replot(folder, pngs):
+    """Draw a --no-plots folder with ``python -m postprocess``: the pictures appear, the results stay."""
+    import subprocess
+    import sys
+
+    from helpers import ENV, ROOT
+
+    before = json.loads((folder / "summary.json").read_text())
+    assert before["pictures"] == [] and not list(folder.glob("*.png"))
+    p = subprocess.run([sys.executable, "-m", "postprocess", str(folder)], cwd=ROOT, env=ENV, capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    after = json.loads((folder / "summary.json").read_text())
+    assert after["pictures"] == pngs and after["warnings"] == before["warnings"]
+    for png in pngs:
+        assert (folder / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (folder / png).stat().st_size > 2000
+    keep = {k: v for k, v in after.items() if k != "pictures"}
+    assert keep == {k: v for k, v in before.items() if k != "pictures"}
+
+
 @pytest.mark.slow
 def test_stitch_smoke_with_checks_and_pictures(tmp_path):
-    """The contract's example: every file and key; the inertia check runs and raises its warning here."""
+    """The contract's example: every file and key; the inertia check runs and raises its warning here.
+
+    Run with --no-plots, then drawn by ``python -m postprocess FOLDER`` from the files alone.
+    """
     out = tmp_path / "st"
     p = run_case("stitch", "--nu", "1e-2", "--H-si", "0.0217", "--a0-si", "1.08e-3", "--Q-si", "8.5e-8", "--V-si",
-                 "0.028", "--cells", 30, "--gm-points", 101, "--no-progress", out=out)
+                 "0.028", "--cells", 30, "--gm-points", 101, "--no-progress", "--no-plots", out=out)
     assert p.returncode == 0, p.stderr
+    _replot(out, ["stitch.png", "speeds.png"])
     s = json.loads((out / "summary.json").read_text())
     for k in ("pattern", "U_c_si", "V_over_U_c", "period_si", "wavelength_si", "width_si", "coexisting_patterns",
               "warnings", "Omega_c", "R_c", "groups", "scales", "thin_ice"):
         assert k in s, k
-    for f in ("stitch.png", "speeds.png", "trace.csv", "orbit.csv", "speeds.csv", "params.json"):
+    for f in ("trace.csv", "orbit.csv", "speeds.csv", "params.json"):
         assert (out / f).stat().st_size > 0, f
     fe = s["thin_ice"]["inertia"]["fe_with_inertia"]
-    # at H = 1 (a0 = 0.05, U0 = 0.05) inertia widens the coil by about 47 % (docs/stitch.md)
+    # at H = 1 (a0 = 0.05, U0 = 0.05) inertia widens the coil by about 47 % (table in solver/stitch.py)
     assert 0.3 < fe["relative_change"]["R_c"] < 0.7
     assert any(w.startswith("inertia not negligible") for w in s["warnings"])
     assert any("surface tension not given" in w for w in s["warnings"])
@@ -290,12 +313,12 @@ def test_stitch_map_smoke(tmp_path):
     out = tmp_path / "map"
     p = run_case("stitch_map", "--nu", "1e-2", "--a0-si", "1.08e-3", "--Q-si", "8.5e-8", "--H-si-range",
                  "0.004,0.03", "--V-si-range", "0,0.08", "--H-points", 8, "--V-points", 12, "--gm-points", 101,
-                 "--no-progress", out=out)
+                 "--no-progress", "--no-plots", out=out)
     assert p.returncode == 0, p.stderr
+    _replot(out, ["stitch_map.png"])
     header = (out / "stitch_map.csv").read_text().splitlines()[0].split(",")
     for c in ("H_si", "V_si", "V_over_U_c", "pattern", "period_si", "wavelength_si", "width_si"):
         assert c in header
-    assert (out / "stitch_map.png").stat().st_size > 0
     s = json.loads((out / "summary.json").read_text())
     assert s["pattern_counts"]["no_coil"] == 12 and s["lowest_coil_H_si"] > 0.004
     assert any(w.startswith("nozzle too close") for w in s["warnings"])

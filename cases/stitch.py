@@ -8,6 +8,11 @@ other patterns that coexist at V (reached by slowing the belt down, or from othe
 and the hysteresis window. The chain and the scaling are in :mod:`solver.stitch`: lengths
 (nu^2/g)^(1/3), times (nu/g^2)^(1/3); the GM's lengths R_c and arc length U_c t.
 
+The thread is given as in the other rod cases: in SI (``--nu``, ``--H-si``, ``--a0-si``,
+``--Q-si``), or dimensionless (``--H``, ``--a0``, ``--U0``) with ``--nu`` setting the SI scales
+of the answer. The defaults are the project's default thread (H = 0.8, a0 = 0.03,
+U0 = 0.003) with nu = 1e-2 m^2/s (17.4 mm, 0.65 mm, 1.84e-9 m^3/s) and a belt at 10 mm/s.
+
 Inverse: ``stitch --design meanders --wavelength-si 2e-3 ...`` gives the belt speed (within
 ``--V-si-range``, default 0 to U_c) at which a belt brought up to speed lays that pattern
 with that wavelength; with ``--design-height`` the height is chosen too, on a grid over
@@ -46,19 +51,18 @@ from postprocess import plot_folder
 from solver import registry
 from solver.errors import SolveError
 from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, given, param
+from solver.rod.parameters import si_given
 from solver.stitch import DESIGN_PATTERNS
 from solver.stitch_params import StitchBase, check_base, pair, with_height
 
 log = logging.getLogger(__name__)
-
-SI_SET = "--nu, --H-si, --a0-si, --Q-si and --V-si (or --design PATTERN --wavelength-si X)"
 
 
 @dataclass(frozen=True)
 class StitchParams(StitchBase):
     """Parameters of ``stitch``."""
 
-    V_si: float | None = param(None, "belt speed", "m/s", range=NONNEGATIVE, optional=True)
+    V_si: float = param(0.01, "belt speed", "m/s", range=NONNEGATIVE)
     design: str | None = param(None, "inverse question: the belt speed (with --design-height also the height) "
                                "at which this pattern is laid with --wavelength-si", choices=DESIGN_PATTERNS,
                                optional=True)
@@ -83,10 +87,7 @@ def check(p: StitchParams) -> None:
         for name in ("wavelength_si", "V_si_range", "design_height", "H_si_range", "H_points"):
             if name in g:
                 raise ParameterError(f"--{name.replace('_', '-')} is used only with --design PATTERN")
-        check_base(p, SI_SET)
-        if p.V_si is None:
-            raise ParameterError("--V-si (the belt speed, m/s) is required; or ask the inverse question with "
-                                 "--design PATTERN --wavelength-si X")
+        check_base(p)
         return
     if "V_si" in g:
         raise ParameterError("--V-si and --design contradict each other: the design returns the belt speed "
@@ -95,18 +96,19 @@ def check(p: StitchParams) -> None:
         raise ParameterError(f"--design {p.design} needs --wavelength-si (the wanted wavelength, m)")
     pair(p, "V_si_range", "m/s")
     if p.design_height:
-        if "H_si" in g:
-            raise ParameterError("--H-si and --design-height contradict each other: the height is designed "
-                                 "within --H-si-range lo,hi")
+        for name in ("H_si", "H"):
+            if name in g:
+                raise ParameterError(f"--{name.replace('_', '-')} and --design-height contradict each other: the "
+                                     "height is designed within --H-si-range lo,hi")
         rng = pair(p, "H_si_range", "m")
         if rng is None:
             raise ParameterError("--design-height needs --H-si-range lo,hi (m)")
-        check_base(with_height(p, rng[0]), SI_SET)
+        check_base(with_height(p, rng[0]))
     else:
         for name in ("H_si_range", "H_points"):
             if name in g:
                 raise ParameterError(f"--{name.replace('_', '-')} is used only with --design-height")
-        check_base(p, SI_SET)
+        check_base(p)
 
 
 def cost(p: StitchParams) -> float:
@@ -129,8 +131,9 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     H_rng = pair(p, "H_si_range", "m") if p.design_height else None
     th, record = thread_from(with_height(p, H_rng[0]) if H_rng else p)
     sc = Scales(p.nu, p.g)
-    record["si"]["H_m"] = None if H_rng else p.H_si
+    record["si"]["H_m"] = None if H_rng else th.H * sc.length
     record["dimensionless"]["H"] = None if H_rng else th.H
+    where = "--H-si" if si_given(p) else "--H"
     disc = disc_from(p)
     bar = _bar(ctx, 2 * p.gm_points)
     table = GMTable(law_from(p), p.gm_points, p.h, progress=bar.update if bar else None)
@@ -138,10 +141,10 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
         bar.close()
     t_gm = time.perf_counter() - t0
     if p.design is None:
-        coil = _coil(th, disc, ctx, p.H_si)
+        coil = _coil(th, disc, ctx, where, sc)
         out = _forward(p, ctx, th, coil, p.V_si / sc.speed, table, sc, disc)
     else:
-        out = _design(p, ctx, th, table, sc, disc, H_rng)
+        out = _design(p, ctx, th, table, sc, disc, H_rng, where)
     out.update(params={**as_dict(p), **record}, law=table.law.describe(), scales=record.get("scales"),
                gm_intervals=table.intervals,
                timings_s={"gm_sweeps": t_gm, "total": time.perf_counter() - t0})
@@ -159,12 +162,13 @@ def _bar(ctx, total):
     return tqdm(total=total, desc="GM sweeps", unit="orbit", leave=False)
 
 
-def _coil(th, disc, ctx, H_si):
+def _coil(th, disc, ctx, where, sc):
     from solver.stitch import solve_coil
     try:
         return solve_coil(th, disc, ctx.petsc_options)[1]
     except SolveError as e:
-        raise SolveError(f"--H-si {H_si:g} m: no steady coiling solution at H = {th.H:.4g} (nu^2/g)^(1/3), so no "
+        raise SolveError(f"{where}: no steady coiling solution at H = {th.H:.4g} (nu^2/g)^(1/3) = "
+                         f"{th.H * sc.length:.4g} m, so no "
                          f"stitch can be predicted; the nozzle may be too close to the belt for a coil to form "
                          f"(stitch_map shows the heights with a coil): {e}", e.reason, e.residual,
                          e.iterations) from None
@@ -195,7 +199,7 @@ def _forward(p, ctx, th, coil, V, table, sc, disc) -> dict:
     return out
 
 
-def _design(p, ctx, th, table, sc, disc, H_rng) -> dict:
+def _design(p, ctx, th, table, sc, disc, H_rng, where) -> dict:
     """The inverse question: settings, the chosen one's forward prediction, design.csv."""
     from solver.results import write_columns
     from solver.stitch import coil_curve, design_speeds, wavelength_range
@@ -215,7 +219,7 @@ def _design(p, ctx, th, table, sc, disc, H_rng) -> dict:
             notes.append(f"no steady coil below H_si = {min(c.H for c in coils) * sc.length:.4g} m "
                          "(the nozzle is too close for a coil there): those heights were left out")
     else:
-        coils = [_coil(th, disc, ctx, p.H_si)]
+        coils = [_coil(th, disc, ctx, where, sc)]
     cands = []
     for c in coils:
         vr = (0.0, 1.0) if V_rng is None else (V_rng[0] / sc.speed / c.U_c, V_rng[1] / sc.speed / c.U_c)

@@ -11,6 +11,9 @@ The pattern boundaries are thus U_c(H) times the sweep's, resolved to half the s
 in v and to the map's grid in V. Where the down sweep lays another pattern, both coexist
 (hysteresis): ``coexisting_pattern`` names it.
 
+The thread is given as in ``stitch`` (SI, or dimensionless with ``--nu``); the defaults are
+the project's default thread with nu = 1e-2 m^2/s over 8..30 mm and 0..50 mm/s.
+
 Heights below the lowest coil found are ``no_coil`` (the nozzle too close for a coil).
 Thin ice over the map (:mod:`solver.stitch`): the inertia criterion U_c R_c^3/(nu a_c^2)
 along U_c(H) (``inertia_height_si``: the height above which it exceeds its threshold), the
@@ -32,23 +35,20 @@ import numpy as np
 from postprocess import plot_folder
 from solver import registry
 from solver.errors import SolveError
-from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, param
-from solver.stitch_params import NOT_SI, StitchBase, check_base, pair
-
-SI_SET = "--nu, --a0-si, --Q-si, --H-si-range lo,hi and --V-si-range lo,hi"
+from solver.params import NONNEGATIVE, POSITIVE, Range, as_dict, param
+from solver.stitch_params import NOT_USED, NOT_USED_WHY, StitchBase, check_base, pair
 
 
 @dataclass(frozen=True)
 class StitchMapParams(StitchBase):
     """Parameters of ``stitch_map`` (no --H-si: heights span --H-si-range)."""
 
-    unused_fields: ClassVar[tuple[str, ...]] = (*NOT_SI, "H_si")
-    unused_why: ClassVar[str] = ("the map takes SI input only and spans the heights of --H-si-range; the coil is "
-                                 "the seed's quasi-static glued one")
+    unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si", *NOT_USED)
+    unused_why: ClassVar[str] = ("the map spans the heights of --H-si-range lo,hi in metres (uc_curve spans "
+                                 "--H-min..--H-max); " + NOT_USED_WHY)
 
-    H_si_range: tuple[float, ...] | None = param(None, "heights lo,hi (nozzle to belt)", "m", range=POSITIVE,
-                                                 optional=True)
-    V_si_range: tuple[float, ...] | None = param(None, "belt speeds lo,hi", "m/s", range=NONNEGATIVE, optional=True)
+    H_si_range: tuple[float, ...] = param((0.008, 0.03), "heights lo,hi (nozzle to belt)", "m", range=POSITIVE)
+    V_si_range: tuple[float, ...] = param((0.0, 0.05), "belt speeds lo,hi", "m/s", range=NONNEGATIVE)
     H_points: int = param(50, "heights on the map (uniform in H)", range=Range(2, 5000, False, False))
     V_points: int = param(50, "belt speeds on the map (uniform in V)", range=Range(2, 5000, False, False))
     cells: int = param(20, "number of cells on the arc length (20 P3 cells: U_c and R_c to 1e-5 or better)",
@@ -57,10 +57,9 @@ class StitchMapParams(StitchBase):
 
 def check(p: StitchMapParams) -> None:
     """SI input and both ranges, each lo < hi."""
-    check_base(p, SI_SET)
-    for name, unit in (("H_si_range", "m"), ("V_si_range", "m/s")):
-        if pair(p, name, unit) is None:
-            raise ParameterError(f"--{name.replace('_', '-')} lo,hi ({unit}) is required")
+    check_base(p)
+    pair(p, "H_si_range", "m")
+    pair(p, "V_si_range", "m/s")
 
 
 def cost(p: StitchMapParams) -> float:

@@ -80,6 +80,20 @@ def test_si_prediction_is_the_dimensionless_one_converted_by_hand(tmp_path, flui
     assert s["U_c_si"] == pytest.approx(s["U_c"] * sc["speed_scale_m_s"], rel=1e-14)
 
 
+def test_dimensionless_thread_with_nu_equals_its_si_form(tmp_path):
+    """--H, --a0, --U0 with --nu give the stitch of the same thread in metres (to 1e-9: two FE solves, two GM runs)."""
+    nu, H, a0, U0 = 1e-2, 0.8, 0.03, 0.003
+    ell, tau = (nu**2 / G) ** (1 / 3), (nu / G**2) ** (1 / 3)
+    common = ["--nu", nu, "--V-si", 0.01, "--no-inertia-check", "--no-multistart", "--gm-points", 41, *CHEAP]
+    a = run_here("stitch", [*common, "--H", H, "--a0", a0, "--U0", U0], tmp_path / "a")
+    b = run_here("stitch", [*common, "--H-si", repr(H * ell), "--a0-si", repr(a0 * ell),
+                            "--Q-si", repr(math.pi * a0**2 * U0 * ell**3 / tau)], tmp_path / "b")
+    assert a["pattern"] == b["pattern"] == "alternating_loops"
+    for k in ("U_c_si", "V_over_U_c", "period_si", "wavelength_si", "width_si"):
+        assert a[k] == pytest.approx(b[k], rel=1e-9), k
+    assert a["params"]["si"]["H_m"] == pytest.approx(H * ell, rel=1e-14)
+
+
 def test_lookup_interpolates_the_exact_orbits(table):
     """Between grid values (step 0.005) the looked-up period and width match the exact orbit to 1e-3.
 
@@ -205,9 +219,12 @@ BAD = [
     (["stitch", "--nu", "1e-2", "--H-si", "-0.02", "--a0-si", "1e-3", "--Q-si", "1e-8", "--V-si", "0.01"], "--H-si"),
     (["stitch", "--nu", "1e-2", "--H-si", "0.02", "--a0-si", "1e-3", "--Q-si", "1e-8", "--V-si", "-1"], "--V-si"),
     (["stitch", "--nu", "1e-2", "--H-si", "0.02", "--a0-si", "1e-3", "--V-si", "0.01"], "--Q-si"),
-    (["stitch", "--nu", "1e-2", "--H-si", "0.02", "--a0-si", "1e-3", "--Q-si", "1e-8"], "--V-si"),
+    (["stitch", "--nu", "1e-2", "--H-si", "0.02", "--V-si", "0.01"], "--a0-si"),
     (["stitch", "--H-si", "0.02", "--a0-si", "1e-3", "--Q-si", "1e-8", "--V-si", "0.01"], "--nu"),
-    (["stitch", "--V-si", "0.01"], "SI input"),
+    (["stitch_map", "--a0-si", "1e-3", "--Q-si", "1e-8"], "--nu"),
+    (["stitch", "--g", "9.7"], "--nu"),
+    (["stitch", "--design", "meanders", "--wavelength-si", "1e-3", "--design-height", "--H", "0.8",
+      "--H-si-range", "0.01,0.03"], "--H"),
     (["stitch", "--nu", "1e-2", "--H", "0.8", "--a0-si", "1e-3", "--Q-si", "1e-8", "--V-si", "0.01"], "--H"),
     (["stitch", "--nu", "1e-2", "--H-si", "0.02", "--a0-si", "1e-3", "--Q-si", "1e-8", "--design", "spirals",
       "--wavelength-si", "1e-3"], "--design"),
@@ -229,8 +246,8 @@ BAD = [
       "--V-si-range", "0,0.05"], "--H-si-range"),
     (["stitch_map", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8", "--H-si-range", "0.01,0.02,0.03",
       "--V-si-range", "0,0.05"], "--H-si-range"),
-    (["stitch_map", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8", "--H-si-range", "0.01,0.06"],
-     "--V-si-range"),
+    (["stitch_map", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8", "--H-si-range", "0.01,0.06",
+      "--V-si-range", "0.02,0.02"], "--V-si-range"),
     (["stitch_map", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8", "--H-si-range", "-0.01,0.06",
       "--V-si-range", "0,0.05"], "--H-si-range"),
     (["stitch_map", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8", "--H-si", "0.02", "--H-si-range",

@@ -20,10 +20,11 @@ with that wavelength; with ``--design-height`` the height is chosen too, on a gr
 belt speeds is returned (the largest margin in V/U_c to the nearest change of pattern) and
 all are listed. Where none does, the run still succeeds (exit 0) and says so: ``found`` is
 false and ``statement`` gives the wavelengths the pattern can have. Bad input (a pattern
-that does not exist, a wavelength without ``--design``, ...) exits 2. The W-pattern is never
-laid by a belt that speeds up (the GM's up sweep goes from alternating loops to meanders),
-so designing one always finds no setting; ``stitch`` lists it among the coexisting patterns
-where it can occur.
+that does not exist, a wavelength without ``--design``, ...) exits 2. On the default grid
+of the GM's sweeps (``--gm-points 201``, steps of 0.005 in v) a belt that speeds up never
+lays the W-pattern: past the alternating loops' fold it lands on the meanders (with steps
+of 0.01 it lands on the W-pattern: both attract there). Designing one then finds no
+setting, and ``stitch`` lists it among the coexisting patterns where it can occur.
 
 Thin ice (:func:`solver.stitch.thin_ice`): inertia (criterion U_c R_c^3/(nu a_c^2), and the
 coil re-solved with inertia at this height, ``--inertia-check``), surface tension (criterion

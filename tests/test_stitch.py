@@ -137,7 +137,7 @@ def test_design_hits_the_wavelength(tmp_path):
     Fixed height (meanders, 8 mm), and a designed height (alternating loops, 15 mm, with a
     belt-speed range): each setting is fed back to ``stitch`` as a fresh forward run. The
     design refines its root on the same exact orbits to 1e-12, so the agreement is far
-    better than the 1 % asked (measured about 1e-9).
+    better than the 1 % asked (measured 7e-14 at a fixed height).
     """
     fluid = ["--nu", 1e-2, "--a0-si", 1.08e-3, "--Q-si", 8.5e-8, "--gm-points", 101, "--no-inertia-check",
              "--no-multistart", *CHEAP]

@@ -156,4 +156,5 @@ def test_kappa_fit_errors_at_run_time_leave_no_folder(exact, tmp_path):
         p = helpers.run_case("kappa_fit", *args, "--no-progress", out=out)
         assert p.returncode == 2 and "Traceback" not in p.stderr
         assert len(helpers.error_lines(p.stderr)) == 1 and msg in p.stderr, p.stderr
-        assert not out.exists()
+        # nothing left behind: no folder, no partial folder, no lock
+        assert not out.exists() and [q.name for q in tmp_path.iterdir()] == ["other"]

@@ -148,9 +148,14 @@ def check(p: GMCheckParams) -> None:
 
 
 def cost(p: GMCheckParams) -> float:
-    """Rough run time [s]: per closed-form law 5 s (diagram) + 5 ms per sweep value; the table law ~20x."""
-    one = 5.0 + 2 * p.points * 0.005
-    return 2.0 + one * (0.01 / p.h) * (1 + (1 + 20) * (p.kappa_fit is not None))
+    """Rough run time [s]: per closed-form law 4 s (diagram) + 2.5 ms per sweep value; the table law ~7x.
+
+    Measured on the 2-core machine at load 3-5: seed law alone 2.5-4 s (21 values), all three
+    laws 44 s (201 values), of which the tabulated law (a 48-term series, evaluated by the
+    GM's kernels term by term) takes about 35 s.
+    """
+    one = 4.0 + 2 * p.points * 0.0025
+    return 2.0 + one * (0.01 / p.h) * (1 + (1 + 7) * (p.kappa_fit is not None))
 
 
 def transitions(iv: dict) -> list[dict]:

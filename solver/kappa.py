@@ -463,6 +463,7 @@ class BeltRun:
         t, r, phi, kappa: the contact time series (contact.csv).
         trace: (t_laid, x, y) of the laid thread in the belt frame, or None.
         source: where it was read from (a folder, or "" for a run made in memory).
+        note: why the trace is not used (a trace.csv that cannot serve the cross-check).
     """
 
     V_over_U_c: float
@@ -479,6 +480,7 @@ class BeltRun:
     kappa: np.ndarray
     trace: tuple | None = None
     source: str = ""
+    note: str = ""
 
     def window(self) -> np.ndarray:
         """Mask of the samples in the periodic window ``t >= measure_from``."""
@@ -594,12 +596,16 @@ def read_belt_run(folder) -> BeltRun:
     n = int(np.sum(c["t"] >= t0))
     if n < MIN_SAMPLES:
         raise ValueError(f"{where}: {n} contact samples after measure_from = {t0:g}, need at least {MIN_SAMPLES}")
-    trace = None
+    trace, note = None, ""
     if (folder / "trace.csv").is_file():
-        tr = _columns(folder / "trace.csv", TRACE_COLUMNS, where)
-        trace = (tr["t_laid"], tr["x"], tr["y"])
+        # the trace only cross-checks the kappa column: one that cannot serve is reported, not fatal
+        try:
+            tr = _columns(folder / "trace.csv", TRACE_COLUMNS, where)
+            trace = (tr["t_laid"], tr["x"], tr["y"])
+        except ValueError as e:
+            note = f"{e}: no trace cross-check"
     return BeltRun(vr, R_c, U_c, Om, str(summ.get("pattern", "")), per, t0, thread,
-                   c["t"], c["r"], c["phi"], c["kappa"], trace, where)
+                   c["t"], c["r"], c["phi"], c["kappa"], trace, where, note)
 
 
 def _trapezoid_weights(t: np.ndarray) -> np.ndarray:
@@ -720,8 +726,11 @@ def fit_runs(runs: Sequence[BeltRun], table_modes: int = 4) -> KappaFit:
     k_seed, _, _ = seed_form(sm.r, sm.phi, SEED_B)
     seed_rms = math.sqrt(float(np.sum(sm.weight * (sm.kappa - k_seed) ** 2)) / float(np.sum(sm.weight)))
     checks = [trace_check(r) for r in runs]
+    warnings += [r.note for r in runs if r.note]
     for r, c in zip(runs, checks):
-        if c is not None and c["rms_difference"] > 0.05 * c["rms_kappa"]:
+        if c is not None and "error" in c:
+            warnings.append(f"{r.source or 'a run'}: no trace cross-check ({c['error']})")
+        elif c is not None and c["rms_difference"] > 0.05 * c["rms_kappa"]:
             warnings.append(f"{r.source or 'a run'}: the kappa column differs from the laid trace's curvature "
                             f"by {c['rms_difference'] / c['rms_kappa']:.1%} (RMS)")
     tab = table_law(sm, table_modes)

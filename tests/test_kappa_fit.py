@@ -91,6 +91,19 @@ def test_kappa_fit_noisy_runs(tmp_path, orbs):
     assert s["pictures"] == []
 
 
+def test_a_trace_that_cannot_serve_is_reported_not_fatal(exact, tmp_path):
+    from solver.kappa import fit_folders
+    bad = tmp_path / "bad"
+    shutil.copytree(exact[0][0], bad)
+    tr = read_csv(bad / "trace.csv")
+    tr["t"] = tr.pop("t_laid")
+    write_columns(bad / "trace.csv", tr)
+    fit = fit_folders([bad, *exact[0][1:]])
+    assert fit.trace_checks[0] is None and fit.trace_checks[1]["samples"] > 0
+    assert len(fit.warnings) == 1 and "trace.csv has no column t_laid: no trace cross-check" in fit.warnings[0]
+    assert abs(fit.fit.b - 0.715) < 1e-9
+
+
 # ---------------------------------------------------------------------------------------
 # bad input
 

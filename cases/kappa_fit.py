@@ -18,7 +18,8 @@ seed's Fig. 3, and a tabulated law.
 ``--runs DIR1,DIR2,...`` fits existing ``belt`` results folders (comma-separated; each must
 be a ``belt`` folder with summary.json and contact.csv; trace.csv, when present, serves to
 cross-check the kappa column against the curvature of the laid trace). All runs must be of
-one thread (same H, a0, U0).
+one thread (same H, a0, U0). In this version ``--runs`` is required: the case does not run
+the belt simulations itself (without it: a one-line error, exit 2).
 
 Writes ``summary.json`` (``b``, ``b_uncertainty`` and its parts, ``fit_rms_residual`` (units
 1/R_c), ``collapse_rms``, ``samples``, ``R_c``, ``U_c``, ``V_over_U_c``, the runs, the trace

@@ -150,7 +150,7 @@ class TSIntegrator:
         opts = PETSc.Options()
         merged = {"ts_bdf_order": order, "ts_adapt_type": "basic", "ts_adapt_dt_min": dt_min,
                   "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
-                  "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton,
+                  "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton + 4,
                   "snes_atol": newton_atol * n**0.5, "snes_rtol": 1e-300, "snes_stol": 1e-300,
                   "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
                   "pc_factor_mat_ordering_type": "nd"}
@@ -170,6 +170,9 @@ class TSIntegrator:
         self.newton_kappa = newton_kappa
         self.rtol = rtol
         self._atol_arr = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
+        #: the weights of Newton's convergence test; unknowns left out of the error control
+        #: (huge atol) still count in it, at the tolerance times their size (see newton_scales)
+        self._newton_atol_arr = self._atol_arr.copy()
         self._newton = {"dn": None, "f0": None, "rate": 0.5}
         self.ts.getSNES().setConvergenceTest(self._converged)
         # TS owns its solution vector; the Function is loaded from it for each assembly and
@@ -226,20 +229,25 @@ class TSIntegrator:
         if not np.isfinite(fnorm):
             return R.DIVERGED_FNORM_NAN
         if it == 0:
-            st["f0"], st["dn"] = fnorm, None
+            st["f0"], st["dn"], st["f"] = fnorm, None, [fnorm]
             return R.CONVERGED_FNORM_ABS if fnorm <= self.newton_atol else R.ITERATING
         if fnorm <= self.newton_atol:
             return R.CONVERGED_FNORM_ABS
         x = snes.getSolution().getArray()
         d = snes.getSolutionUpdate().getArray()
-        dn = float(np.sqrt(np.mean((d / (self._atol_arr + self.rtol * np.abs(x))) ** 2)))
+        dn = float(np.sqrt(np.mean((d / (self._newton_atol_arr + self.rtol * np.abs(x))) ** 2)))
         if st["dn"] is not None and st["dn"] > 0:
             st["rate"] = max(0.2 * st["rate"], dn / st["dn"])
         st["dn"] = dn
         rate = st["rate"]
-        if it >= 2 and rate >= 0.9:
+        st.setdefault("f", []).append(fnorm)
+        if it == 1:
+            st["f"] = [st["f0"], fnorm]
+        # diverging: the updates do not shrink and the residual has not fallen for three
+        # iterations (a first iteration from an inconsistent state may grow before it settles)
+        if it >= 4 and rate >= 0.9 and fnorm >= min(st["f"][-4:-1]):
             return R.DIVERGED_DTOL
-        if rate < 1.0 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= self.newton_kappa:
+        if rate < 0.9 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= self.newton_kappa:
             return R.CONVERGED_SNORM_RELATIVE
         if it >= self.max_newton:
             return R.DIVERGED_MAX_IT
@@ -296,6 +304,15 @@ class TSIntegrator:
         if rej:
             self._force_refresh = True
         st.t_total += time.perf_counter() - t0
+
+    def newton_scales(self, scales: np.ndarray) -> None:
+        """Set the sizes (per dof) of the unknowns left out of the error control, for Newton's test.
+
+        An algebraic unknown must still be converged by Newton: its weight is ``rtol``
+        times its size (e.g. the largest modulus of its field).
+        """
+        out = np.where(self._atol_arr > 1e9, self.rtol * np.asarray(scales, dtype=float), self._atol_arr)
+        self._newton_atol_arr = np.maximum(out, 1e-300)
 
     def _load_rate(self) -> None:
         """Put the time derivative of the accepted state into ``ut``.

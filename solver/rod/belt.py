@@ -419,6 +419,12 @@ class BeltSimulation:
         self._next_straight_check = 0.0
 
     # -- starts ------------------------------------------------------------------------------------------
+    def _newton_scales(self) -> None:
+        """Newton's weights for the algebraic fields: their largest modulus in the current state."""
+        vals = self._nodal()
+        size = np.max(np.abs(vals), axis=0) + 1e-12
+        self.integ.newton_scales(np.tile(size, vals.shape[0]))
+
     def _load(self, table16L: np.ndarray, sigma: np.ndarray, perturbation: float) -> None:
         """Load (x, d, U, N, M, w, L) nodal columns; perturb; restart TS.
 
@@ -435,6 +441,7 @@ class BeltSimulation:
         self.set_mode("laying")
         self.hanging0 = self.hanging_volume()
         self.integ.restart(0.0, b.u.x.array.copy(), 1e-3 * self.Tc)
+        self._newton_scales()
 
     def start_coiling(self, coil_problem, perturbation: float = 1e-3, ramp: float = 2.0) -> None:
         """Start from the steady coil (its lab-frame shape and rates at t = 0), perturbed.
@@ -474,7 +481,7 @@ class BeltSimulation:
         eps = 3.0 * amplitude * self.Rc / L
         dd = eps * (b.sigma**2)[:, None] * turn
         vals[:, [i["d0"], i["d1"], i["d2"]]] += dd
-        vals[:, [i["x0"], i["x1"], i["x2"]]] += L * self.P.integrate_to_nodes(dd)
+        vals[:, [i["x0"], i["x1"], i["x2"]]] += L * self.P.collocation_integral(dd)
         b.set_nodal(vals)
 
     # -- geometry of the current state ------------------------------------------------------------------
@@ -703,6 +710,7 @@ class BeltSimulation:
         self.bvp.set_nodal(vals)
         self.t = t
         self.integ.restart(t, self.bvp.u.x.array.copy(), max(1e-3 * self.Tc, 0.1 * self.integ.dt))
+        self._newton_scales()
 
     def set_mode(self, mode: str) -> None:
         """The contact mode: ``laying`` (z(L) = 0; material passes the contact) or ``stuck``."""
@@ -732,6 +740,7 @@ class BeltSimulation:
         new[:, i["Ll"]] = vals[0, i["Ll"]] + L * (1.0 - sigma_cut)
         if kind == "roll":
             self._press(new)
+        self._consistent_shape(new)
         V_after = self.hanging_volume(new)
         self.events.append(BeltEvent(kind, t, L * sigma_cut, L, L * (1.0 - sigma_cut), vol, V_before - V_after))
         self.bvp.set_nodal(new)
@@ -742,6 +751,25 @@ class BeltSimulation:
         self._hold_stuck = False
         self.t = t
         self.integ.restart(t, self.bvp.u.x.array.copy(), max(1e-3 * self.Tc, 0.1 * self.integ.dt))
+        self._newton_scales()
+
+    def _consistent_shape(self, vals: np.ndarray) -> None:
+        r"""Make a remapped state satisfy the collocation constraint :math:`x' = L d` exactly.
+
+        :math:`x' = Ld` ties differential unknowns to each other; a state interpolated onto a
+        new mesh (after a cut) satisfies it only to the interpolation error, and the DAE
+        would then need an impulsive correction (measured: the tangent jumping by 3e-5 in a
+        step of 1e-10). The centreline is therefore rebuilt from the tangent with the
+        discrete antiderivative of the collocation (:meth:`NodalInterpolant.collocation_integral`),
+        and L rescaled so that the contact is on the belt, :math:`z(L) = 0`.
+        """
+        i = self.i
+        cols = [i["d0"], i["d1"], i["d2"]]
+        I = self.P.collocation_integral(vals[:, cols])
+        x0 = vals[0, [i["x0"], i["x1"], i["x2"]]]
+        L = -x0[2] / I[-1, 2]
+        vals[:, [i["x0"], i["x1"], i["x2"]]] = x0[None, :] + L * I
+        vals[:, i["L"]] = L
 
     def _press(self, vals: np.ndarray) -> None:
         r"""Make the new contact of a roll consistent with a laying contact.
@@ -998,6 +1026,7 @@ class BeltSimulation:
         y = np.asarray(ck["y"])
         self.bvp.u.x.array[:] = y
         self.integ.restart(self.t, y, float(ck["dt"]))
+        self._newton_scales()
         self.integ.stats.steps, self.integ.stats.rejected = (int(v) for v in np.asarray(ck["stats"]))
         # the last recorded contact point is the state itself: drop it (run() records it again)
         for k in self.contact:

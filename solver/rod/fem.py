@@ -373,3 +373,40 @@ class NodalInterpolant:
             pts = x0 + 0.5 * (x1 - x0) * (gx + 1.0)
             total = total + 0.5 * (x1 - x0) * np.einsum("g,g...->...", gw, self(values, pts))
         return total if a <= b else -total
+
+    def collocation_integral(self, values: np.ndarray) -> np.ndarray:
+        r"""At every node, :math:`\int_0^{\sigma_j} q`, q the collocation projection of ``values``.
+
+        q is piecewise :math:`P_{k-1}`, interpolating the interpolant of ``values`` at the k
+        Gauss points of each cell.
+
+        This is the discrete antiderivative the collocation equations define: a field X with
+        :math:`X' = f` collocated at the Gauss points (:class:`FirstOrderBVP`) has exactly
+        ``X(0) + collocation_integral(f)`` at the nodes. Used to make the centreline consistent
+        with the tangent, :math:`x' = L d`, after a state is remapped.
+        """
+        values = np.asarray(values, dtype=float)
+        k = self.k
+        gx, _ = np.polynomial.legendre.leggauss(k)
+        out = np.zeros_like(values)
+        total = np.zeros(values.shape[1:])
+        for c in range(self.n_cells):
+            a, b = self.bounds[c], self.bounds[c + 1]
+            g = a + 0.5 * (b - a) * (gx + 1.0)
+            fg = self(values, g)                                       # (k, ...)
+            # q through the k Gauss values (Lagrange basis on g); its integral from a to each node
+            nodes = self.cell_nodes[c]
+            for j in range(1, k + 1):
+                x = nodes[j]
+                # integrate the Lagrange basis polynomials exactly with a (k)-point Gauss rule on [a, x]
+                hx, hw = np.polynomial.legendre.leggauss(k)
+                pts = a + 0.5 * (x - a) * (hx + 1.0)
+                basis = np.ones((len(pts), k))
+                for m in range(k):
+                    for n in range(k):
+                        if n != m:
+                            basis[:, m] *= (pts - g[n]) / (g[m] - g[n])
+                wts = 0.5 * (x - a) * hw @ basis                       # (k,)
+                out[k * c + j] = total + np.einsum("m,m...->...", wts, fg)
+            total = out[k * c + k]
+        return out

@@ -15,11 +15,17 @@ the contact), are fitted with the seed's law
 cluster-robust least squares (blocks of one period, and whole runs), the collapse of the
 seed's Fig. 3, and a tabulated law.
 
-``--runs DIR1,DIR2,...`` fits existing ``belt`` results folders (comma-separated; each must
-be a ``belt`` folder with summary.json and contact.csv; trace.csv, when present, serves to
-cross-check the kappa column against the curvature of the laid trace). All runs must be of
-one thread (same H, a0, U0). In this version ``--runs`` is required: the case does not run
-the belt simulations itself (without it: a one-line error, exit 2).
+Without ``--runs`` the case runs the belt simulations itself: translated coiling of the
+thread ``--H``, ``--a0``, ``--U0`` (default the seed's H = 0.6) at the belt speeds
+``--v-list`` (V/U_c, default 0.1, 0.2, 0.3), each from the steady coil as ``belt`` does,
+measured on ``--measure-periods`` periods; their folders are kept under ``runs/`` of the
+results folder. A run that does not settle onto translated coiling is left out of the fit
+(with a warning naming its pattern).
+
+``--runs DIR1,DIR2,...`` fits existing ``belt`` results folders instead (comma-separated; each
+must be a ``belt`` folder with summary.json and contact.csv; trace.csv, when present,
+serves to cross-check the kappa column against the curvature of the laid trace). All runs
+must be of one thread (same H, a0, U0); the simulation flags are then refused.
 
 Writes ``summary.json`` (``b``, ``b_uncertainty`` and its parts, ``fit_rms_residual`` (units
 1/R_c), ``collapse_rms``, ``samples``, ``R_c``, ``U_c``, ``V_over_U_c``, the runs, the trace
@@ -39,20 +45,50 @@ import numpy as np
 from postprocess import plot_folder
 from solver import registry
 from solver.params import ParameterError, Range, as_dict, param
+from solver.rod.parameters import LEN, SPEED, DiscParams, ThreadParams, check_dragged_params
 
 #: the file gm_check and gm_orbit --kappa-table read
 TABLE_FILE = "kappa_table.csv"
 
 
 @dataclass(frozen=True)
-class KappaFitParams:
+class KappaFitParams(ThreadParams, DiscParams):
     """Parameters of ``kappa_fit``."""
 
-    runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...)", optional=True)
+    H: float = param(0.6, "fall height (nozzle to belt)", LEN, range=Range(0.2, 2.0, False, False))
+    a0: float = param(0.05, "nozzle radius", LEN, range=Range(0, 1, True, False))
+    U0: float = param(0.05, "exit speed at the nozzle", SPEED, range=Range(0, 10, True, False))
+    cells: int = param(40, "number of cells on the arc length", range=Range(4, 1e5, False, False))
+    runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...), instead of "
+                             "simulating", optional=True)
+    v_list: str = param("0.1,0.2,0.3", "belt speeds V/U_c of the simulated translated-coiling runs, "
+                        "comma-separated, each in (0, 0.4]")
+    periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
+    measure_periods: int = param(6, "periods of each run the fit uses", range=Range(1, 100, False, False))
+    tol: float = param(1e-5, "relative local error tolerance of the time steps", range=Range(1e-10, 1e-2, False, False))
     table_modes: int = param(4, "Fourier modes sin(n phi), n = 1..N, of the tabulated law's correction to "
                              "the seed law (fitted with it; 0: the fitted seed law alone)",
                              range=Range(0, 12, False, False))
     plots: bool = param(True, "write the PNG pictures")
+
+
+#: the parameters that belong to the simulations (refused with --runs)
+SIMULATION_FIELDS = ("H", "a0", "U0", "Q", "gamma", "nu", "H_si", "a0_si", "Q_si", "gamma_si", "cells", "degree",
+                     "v_list", "periods", "measure_periods", "tol")
+
+
+def speeds(p: KappaFitParams) -> list[float]:
+    """The belt speeds of --v-list (V/U_c)."""
+    try:
+        vs = [float(x) for x in p.v_list.split(",")]
+    except ValueError:
+        raise ParameterError(f"--v-list: give numbers separated by commas, got {p.v_list!r}") from None
+    bad = [v for v in vs if not 0.0 < v <= 0.4]
+    if bad or not vs:
+        raise ParameterError(f"--v-list: each belt speed must be in (0, 0.4] (translated coiling), got {p.v_list!r}")
+    if len(set(vs)) != len(vs):
+        raise ParameterError(f"--v-list: repeated speed in {p.v_list!r}")
+    return vs
 
 
 def run_folders(p: KappaFitParams) -> list[Path]:
@@ -71,9 +107,18 @@ def run_folders(p: KappaFitParams) -> list[Path]:
 
 
 def check(p: KappaFitParams) -> None:
-    """Every folder of ``--runs`` is a readable belt run (that they are of one thread: in the fit)."""
+    """--runs: readable belt runs and no simulation flag; otherwise the simulations' rules."""
+    from solver.params import given
     if p.runs is None:
+        check_dragged_params(p)
+        if p.inertia:
+            raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
+        speeds(p)
         return
+    clash = [k for k in SIMULATION_FIELDS if k in given(p)]
+    if clash:
+        raise ParameterError(f"--runs and --{clash[0].replace('_', '-')} are alternatives: with --runs the fit "
+                             "reads existing belt folders (their thread is theirs)")
     from solver.kappa import read_belt_run
     for q in run_folders(p):
         try:
@@ -82,16 +127,53 @@ def check(p: KappaFitParams) -> None:
             raise ParameterError(f"--runs {e}") from None
 
 
+def simulate(p: KappaFitParams, ctx: registry.RunContext) -> tuple[list[Path], list[str]]:
+    """The belt runs of --v-list, each written as a belt folder under ``runs/``; (folders, warnings)."""
+    from tqdm import tqdm
+
+    from solver.errors import SolveError
+    from solver.rod import belt_io
+    from solver.rod.belt import BeltOptions
+    from solver.rod.parameters import disc_from, thread_from
+
+    th, record = thread_from(p)
+    ref = belt_io.prepare(th, disc_from(p), ctx.petsc_options)
+    folders, warnings = [], []
+    vs = speeds(p)
+    bar = tqdm(total=len(vs), disable=not ctx.progress, desc="kappa_fit runs", unit="run")
+    for v in vs:
+        sim, run = belt_io.run_belt(ref, v * ref.U_c, options=BeltOptions(tol=p.tol, measure_periods=p.measure_periods,
+                                                                          order=3),
+                                    t_max=p.periods * ref.T_c, petsc_options=ctx.petsc_options)
+        folder = ctx.out / "runs" / f"v{v:.4f}"
+        params = {**as_dict(p), **record, "V": v * ref.U_c, "V_over_Uc": v}
+        belt_io.write_case_folder(folder, sim, run, ref, params, {"case": "belt", "params": params}, draw=False)
+        bar.update(1)
+        if run.pattern != "translated_coiling":
+            warnings.append(f"V/U_c = {v:g}: the run settled onto {run.pattern!r} ({run.reason}), not translated "
+                            "coiling: left out of the fit")
+            continue
+        folders.append(folder)
+    bar.close()
+    if not folders:
+        raise SolveError("kappa_fit: no run settled onto translated coiling (" + "; ".join(warnings) + ")")
+    return folders, warnings
+
+
 def run(p: KappaFitParams, ctx: registry.RunContext) -> dict:
-    """Fit the runs of ``--runs`` and write the results."""
+    """Fit the runs of ``--runs`` (or of the simulations) and write the results."""
     from solver.kappa import fit_folders
-    if p.runs is None:
-        raise ParameterError("--runs: give the belt results folders to fit (DIR1,DIR2,...)")
     t0 = time.perf_counter()
+    warnings = []
+    if p.runs is None:
+        folders, warnings = simulate(p, ctx)
+    else:
+        folders = run_folders(p)
     try:
-        fit = fit_folders(run_folders(p), p.table_modes)
+        fit = fit_folders(folders, p.table_modes)
     except ValueError as e:
         raise ParameterError(f"--runs: {e}") from None
+    fit.warnings[:0] = warnings
     return write_results(ctx.out, fit, p, time.perf_counter() - t0)
 
 

@@ -79,6 +79,10 @@ class StitchParams(StitchBase):
     inertia_check: bool = param(True, "also solve the coil with inertia at this height and report the change")
     multistart: bool = param(True, "look for coexisting patterns from twelve other starting states too")
     periods: int = param(4, "periods of the deposited trace written and drawn", range=Range(1, 100, False, False))
+    simulate: bool = param(False, "confirm the prediction with the time-dependent belt simulation (FE rod, "
+                           "about a minute; its folder goes to simulation/)")
+    simulate_periods: float = param(40.0, "with --simulate: the longest simulated run, in coiling periods",
+                                    range=Range(1, 1e4, False, False))
 
 
 def check(p: StitchParams) -> None:
@@ -118,7 +122,7 @@ def cost(p: StitchParams) -> float:
     fe = 1.5 * scale + (4.0 * scale if p.inertia_check else 0.0)
     if p.design_height:
         fe += 0.06 * scale * p.H_points
-    return 3.0 + fe + 0.01 * 2 * p.gm_points * (0.01 / p.h)
+    return 3.0 + fe + 0.01 * 2 * p.gm_points * (0.01 / p.h) + (60.0 if p.simulate else 0.0)
 
 
 def run(p: StitchParams, ctx: registry.RunContext) -> dict:
@@ -144,8 +148,17 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     if p.design is None:
         coil = _coil(th, disc, ctx, where, sc)
         out = _forward(p, ctx, th, coil, p.V_si / sc.speed, table, sc, disc)
+        V_sim, th_sim = p.V_si / sc.speed, th
     else:
         out = _design(p, ctx, th, table, sc, disc, H_rng, where)
+        setting = (out.get("design") or {}).get("setting") if (out.get("design") or {}).get("found") else None
+        V_sim = setting["V_si"] / sc.speed if setting else None
+        th_sim = th.with_(H=setting["H_si"] / sc.length) if setting else th
+    if p.simulate:
+        if V_sim is None:
+            out.setdefault("warnings", []).append("--simulate: no setting was found, nothing to simulate")
+        else:
+            out["simulation"] = _simulate(p, ctx, th_sim, V_sim, sc, out)
     out.update(params={**as_dict(p), **record}, law=table.law.describe(), scales=record.get("scales"),
                gm_intervals=table.intervals,
                timings_s={"gm_sweeps": t_gm, "total": time.perf_counter() - t0})
@@ -154,6 +167,34 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     summary = plot_folder(ctx.out, "stitch", out, draw=p.plots)
     _print(summary)
     return summary
+
+
+def _simulate(p, ctx, th, V, sc, pred: dict) -> dict:
+    """The belt simulation at the predicted setting (40 P3 cells, from the coil): its pattern against the model's."""
+    from solver.rod import belt_io
+    from solver.rod.belt import BeltOptions
+    from solver.rod.problem import Discretisation
+
+    t0 = time.perf_counter()
+    ref = belt_io.prepare(th, Discretisation(n_cells=40, degree=3), ctx.petsc_options)
+    sim, run = belt_io.run_belt(ref, V, options=BeltOptions(tol=1e-5, order=3), t_max=p.simulate_periods * ref.T_c,
+                                petsc_options=ctx.petsc_options)
+    params = {"H": th.H, "a0": th.a0, "U0": th.U0, "gamma": th.gamma, "V": V, "cells": 40, "degree": 3,
+              "dimensionless": {"H": th.H, "a0": th.a0, "U0": th.U0}}
+    s = belt_io.write_case_folder(ctx.out / "simulation", sim, run, ref, params, {"case": "belt", "params": params},
+                                  draw=p.plots)
+    per = s["period"]
+    res = {"pattern": s["pattern"], "periodic": s["periodic"], "reason": s["reason"],
+           "period_si": per * sc.time if per else None,
+           "wavelength_si": s["wavelength"] * sc.length if s["wavelength"] else None,
+           "width_si": 2 * s["amplitude_over_R_c"] * ref.R_c * sc.length,
+           "V_over_U_c": s["V_over_U_c"], "agrees_with_prediction": s["pattern"] == pred.get("pattern"),
+           "folder": "simulation", "wall_time_s": time.perf_counter() - t0}
+    if not res["agrees_with_prediction"]:
+        pred.setdefault("warnings", []).append(
+            f"the belt simulation lays {s['pattern']!r} where the geometrical model predicts {pred.get('pattern')!r} "
+            f"(V/U_c = {s['V_over_U_c']:.3g}): trust the simulation (it solves the rod itself)")
+    return res
 
 
 def _bar(ctx, total):
@@ -352,6 +393,12 @@ def _print(s: dict) -> None:
         if h:
             lines.append(f"  hysteresis: {h['up']} (speeding up) / {h['down']} (slowing down) for V in "
                          f"{1e3 * h['V_si'][0]:.4g}..{1e3 * h['V_si'][1]:.4g} mm/s")
+    sim = s.get("simulation")
+    if sim:
+        lines.append(f"  belt simulation: {sim['pattern']}" + ("" if sim["period_si"] is None else
+                     f", period {sim['period_si']:.4g} s, wavelength {_mm(sim['wavelength_si'])}")
+                     + f", width {_mm(sim['width_si'])} ({'agrees' if sim['agrees_with_prediction'] else 'DIFFERS'};"
+                     f" {sim['wall_time_s']:.0f} s)")
     for w in s.get("warnings", []):
         lines.append(f"  thin ice: {w}")
     print("\n".join(lines))

@@ -4,7 +4,7 @@ Each reads the folder's files (lengths in (nu^2/g)^(1/3), times in (nu/g^2)^(1/3
 
 * :func:`plot_trace` (``trace.png``): ``trace.csv``, columns x, y: the thread laid on the
   belt, in the belt frame (seed Fig. 1a);
-* :func:`plot_contact_orbit` (``orbit.png``): ``orbit.csv``, columns t, x, y: the contact
+* :func:`plot_contact_orbit` (``orbit.png``): ``contact.csv``, columns t, x, y: the contact
   point in the nozzle frame;
 * :func:`plot_mean_radius` (``radius_profile.png``): ``radius_profile.csv``, columns z,
   a_mean (the time-averaged radius) and a_steady_coiling (steady coiling at the same H,
@@ -40,7 +40,7 @@ def plot_trace(folder: Path) -> Path:
 
 def plot_contact_orbit(folder: Path) -> Path:
     """``orbit.png``: the path of the contact point in the nozzle frame, coloured by time."""
-    folder, summ, orb = load(folder, "orbit.csv")
+    folder, summ, orb = load(folder, "contact.csv")
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.6, 5))
     pts = ax.scatter(orb["x"], orb["y"], c=orb["t"], s=3, cmap="viridis")
@@ -64,3 +64,95 @@ def plot_mean_radius(folder: Path) -> Path:
     rel = np.nanmax(np.abs(d["a_mean"] / d["a_steady_coiling"] - 1))
     ax.set_title(f"a(z), H={th['H']:.3g}, {_speed(summ)}\nlargest difference {100 * rel:.2g} %", fontsize=9)
     return save(fig, folder / "radius_profile.png")
+
+
+def plot_ramp(folder: Path) -> Path:
+    """``hysteresis.png`` of a ``belt_ramp`` folder: the rod's patterns up and down against the model's.
+
+    Reads ``intervals.json`` (the rod), ``gm_intervals.json`` (the geometrical model on the
+    same speeds) and ``ramp.csv`` (frequencies).
+    """
+    import json
+
+    from postprocess.gm_plots import _color
+
+    folder, summ, ramp = load(folder, "ramp.csv")
+    rod = json.loads((folder / "intervals.json").read_text())
+    gm = json.loads((folder / "gm_intervals.json").read_text())
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6.8), sharex=True, gridspec_kw=dict(height_ratios=[1.3, 1.6]))
+    rows = [("rod up", rod["up"]), ("rod down", rod["down"]), ("GM up", gm["up"]), ("GM down", gm["down"])]
+    dv = 0.5 * float(summ["params"].get("dv", 0.1))
+    met = {}
+    for k, (_, iv) in enumerate(rows):
+        for pat, lo, hi in iv:
+            a1.barh(k, hi - lo + 2 * dv, left=lo - dv, color=_color(pat), edgecolor="white", height=0.6)
+            met.setdefault(pat, _color(pat))
+    a1.set_yticks(range(len(rows)))
+    a1.set_yticklabels([r[0] for r in rows])
+    a1.invert_yaxis()
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in met.values()]
+    a1.legend(handles, list(met), fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, 1.35), frameon=False)
+    th = thread_inputs(summ)
+    for d, mk in (("up", "^"), ("down", "v")):
+        sel = ramp["direction"] == d
+        f = np.array([float(x) if x not in ("", "None") else np.nan for x in ramp["frequency_over_Omega_c"][sel]])
+        v = np.asarray(ramp["V_over_U_c"][sel], dtype=float)
+        a2.plot(v, f, mk, ms=6, label=f"rod, {d}", color="k" if d == "up" else "C3",
+                mfc="none" if d == "down" else None)
+    axes_style(a2, "v = V / U_c", "pattern frequency / Omega_c", legend=True)
+    fig.suptitle(f"belt ramp, H={th['H']:.3g} a0={th['a0']:.3g} U0={th['U0']:.3g}: the rod against the "
+                 "geometrical model (seed law)", fontsize=10)
+    return save(fig, folder / "hysteresis.png")
+
+
+def plot_radius_collapse(folder: Path) -> Path | None:
+    """``radius_collapse.png``: time-averaged a(z)/a0 of each periodic pattern against steady coiling's (Fig. 2)."""
+    if not (folder / "radius_profiles.csv").is_file():
+        return None
+    from postprocess.gm_plots import _color
+
+    folder, summ, d = load(folder, "radius_profiles.csv")
+    th = thread_inputs(summ)
+    a0 = th["a0"]
+    fig, ax = pyplot().subplots(figsize=(5.2, 5.4))
+    keys = list(dict.fromkeys(zip(d["direction"], d["V_over_U_c"], d["pattern"])))
+    seen = set()
+    for dirn, v, pat in keys:
+        sel = (d["direction"] == dirn) & (d["V_over_U_c"] == v)
+        z = np.asarray(d["z"][sel], dtype=float)
+        ax.plot(np.asarray(d["a_mean"][sel], dtype=float) / a0, z, "-", lw=1, color=_color(str(pat)),
+                label=None if pat in seen else str(pat))
+        seen.add(pat)
+    sel = (d["direction"] == keys[0][0]) & (d["V_over_U_c"] == keys[0][1])
+    ax.plot(np.asarray(d["a_steady_coiling"][sel], dtype=float) / a0, np.asarray(d["z"][sel], dtype=float), "k--",
+            lw=2, label="steady coiling")
+    dev = summ.get("radius_collapse", {}).get("largest_relative_deviation")
+    axes_style(ax, "a / a0", f"z  [{LEN}]", legend=True,
+               title=f"a(z) of every pattern, H={th['H']:.3g}"
+               + (f"\nlargest deviation {100 * dev:.2g} %" if dev else ""))
+    return save(fig, folder / "radius_collapse.png")
+
+
+def plot_phase_diagram(folder: Path) -> Path:
+    """``phase_diagram.png``: patterns in the (H, V) plane with U_c(H) dashed, and in the (H, V/U_c) plane."""
+    from postprocess.gm_plots import _color
+
+    folder, summ, d = load(folder, "phase_diagram.csv")
+    plt = pyplot()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.6))
+    pats = list(dict.fromkeys(str(x) for x in d["pattern"]))
+    H = np.asarray(d["H"], dtype=float)
+    for pat in pats:
+        sel = np.array([str(x) == pat for x in d["pattern"]])
+        for ax, y in ((a1, d["V"]), (a2, d["V_over_U_c"])):
+            ax.scatter(H[sel], np.asarray(y, dtype=float)[sel], s=40, marker="s", color=_color(pat), label=pat)
+    Hs, idx = np.unique(H, return_index=True)
+    a1.plot(Hs, np.asarray(d["U_c"], dtype=float)[idx], "k--", lw=1.2, label="U_c(H)")
+    a2.axhline(1.0, color="k", ls="--", lw=1.2)
+    for b in summ.get("boundaries", {}).values():
+        a2.plot(b["H"], b["V_over_U_c"], "-", lw=0.8, color="0.4")
+    axes_style(a1, f"H  [{LEN}]", f"V  [{SPEED}]", legend=True, title="patterns in (H, V); U_c(H) dashed")
+    axes_style(a2, f"H  [{LEN}]", "V / U_c", title="the same in (H, V/U_c): boundaries (grey)")
+    a1.legend(fontsize=7, frameon=False)
+    return save(fig, folder / "phase_diagram.png")

@@ -76,10 +76,15 @@ CASES: dict[str, CasePictures] = {
                               (("collapse.png", "kappa_plots:plot_collapse"),
                                ("samples_plane.png", "kappa_plots:plot_samples"))),
     "gm_check": CasePictures(("thresholds.csv", "summary:sources"), (("gm_check.png", "kappa_plots:plot_check"),)),
-    "belt": CasePictures(("snapshot.csv", "trace.csv", "orbit.csv"),
+    "belt": CasePictures(("snapshot.csv", "trace.csv", "contact.csv"),
                          (("trace.png", "belt_plots:plot_trace"), ("orbit.png", "belt_plots:plot_contact_orbit"),
                           ("radius_profile.png", "belt_plots:plot_mean_radius")),
                          ("snapshot.png",)),
+    "belt_ramp": CasePictures(("ramp.csv", "gm_intervals.json"),
+                              (("hysteresis.png", "belt_plots:plot_ramp"),
+                               ("radius_collapse.png", "belt_plots:plot_radius_collapse"))),
+    "phase_diagram": CasePictures(("phase_diagram.csv", "summary:boundaries"),
+                                  (("phase_diagram.png", "belt_plots:plot_phase_diagram"),)),
 }
 
 

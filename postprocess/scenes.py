@@ -102,7 +102,9 @@ def belt(folder: Path) -> dict[str, Scene]:
     """``snapshot.png`` of a time-dependent belt folder: the thread now and the trace laid so far."""
     summ, th, prof, pts = _thread(folder, "snapshot.csv")
     tr = read_csv(Path(folder) / "trace.csv")
-    laid = np.column_stack([tr["x"], tr["y"], np.zeros_like(tr["x"])])
+    # trace.csv is in the belt frame: shifted by how far the belt has moved, into the nozzle frame
+    travel = float(summ.get("belt_travel", 0.0))
+    laid = np.column_stack([tr["x"] + travel, tr["y"], np.zeros_like(tr["x"])])
     a_laid = float(np.mean(tr["a"])) if "a" in tr else float(prof["a"][-1])
     return {"snapshot.png": Scene(
         f"thread on a moving belt, H={th['H']:.3g} V={summ['V']:.4g} [{SPEED}]: last instant",

@@ -157,14 +157,15 @@ def test_kappa_fit_refuses_bad_lists(exact, tmp_path, runs, msg):
 
 
 def test_kappa_fit_errors_at_run_time_leave_no_folder(exact, tmp_path):
-    """No --runs, and runs of two threads: exit 2, one line, no results folder."""
+    """Runs of two threads, and simulation flags with --runs: exit 2, one line, no results folder."""
     other = tmp_path / "other"
     shutil.copytree(exact[0][0], other)
     s = json.loads((other / "summary.json").read_text())
     s["params"]["H"] = 1.0
     write_json(other / "summary.json", s)
     for args, msg in ((["--runs", f"{other},{exact[0][1]}"], "different threads (H = 1, 0.6)"),
-                      ([], "--runs: give the belt results folders")):
+                      (["--runs", str(exact[0][1]), "--H", "0.7"], "--runs and --H are alternatives"),
+                      (["--v-list", "0.1,0.5"], "--v-list: each belt speed must be in (0, 0.4]")):
         out = tmp_path / "res"
         p = helpers.run_case("kappa_fit", *args, "--no-progress", out=out)
         assert p.returncode == 2 and "Traceback" not in p.stderr

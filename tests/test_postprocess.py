@@ -238,7 +238,7 @@ def test_heel_window():
 
 
 def test_belt_contract(tmp_path):
-    """The pictures of the coming time-dependent belt case, from the files its contract names."""
+    """The pictures of the time-dependent belt case, from the files its contract names."""
     folder = tmp_path / "belt"
     folder.mkdir()
     t = np.linspace(0, 40, 400)
@@ -246,7 +246,7 @@ def test_belt_contract(tmp_path):
     write_columns(folder / "snapshot.csv", {"s": s, "x": 0.03 * s ** 3, "y": 0.02 * s ** 2, "z": 0.8 * (1 - s),
                                             "a": 0.03 - 0.02 * s, "U": 0.003 + 0.05 * s})
     write_columns(folder / "trace.csv", {"t": t, "x": 0.02 * (40 - t), "y": 0.04 * np.sin(1.4 * t)})
-    write_columns(folder / "orbit.csv", {"t": t, "x": 0.03 * np.cos(1.4 * t), "y": 0.04 * np.sin(1.4 * t)})
+    write_columns(folder / "contact.csv", {"t": t, "x": 0.03 * np.cos(1.4 * t), "y": 0.04 * np.sin(1.4 * t)})
     z = np.linspace(0, 0.8, 50)
     write_columns(folder / "radius_profile.csv", {"z": z, "a_mean": 0.01 + 0.02 * z / 0.8,
                                                   "a_steady_coiling": 0.0101 + 0.02 * z / 0.8})

@@ -207,7 +207,7 @@ def simulate(stab: MeanderStability, V: float, t_end: float, dt: float, amplitud
 # =====================================================================================================
 
 #: Pattern names shared with the geometrical model (its classifier is reused on the trace).
-BELT_PATTERNS = ("translated_coiling", "alternating_loops", "W_pattern", "meanders", "straight")
+BELT_PATTERNS = ("translated_coiling", "alternating_loops", "W_pattern", "meanders", "straight", "steady_coiling")
 
 
 @dataclass
@@ -370,7 +370,7 @@ class BeltSimulation:
             scales[f"d{k}"] = 1.0
         scales.update(A=thread.U0 / self.Uc, L=self.Rc, Vl=self.Tc, Ll=self.Rc)
         atol = np.tile([self.opt.tol * scales[nm] if scales[nm] < 1e9 else 1e10 for nm in b.names], b.ndofs // b.n)
-        self.ramp = (0.0, 0.0)          # (start, duration) of the belt's start-up
+        self.ramp = (0.0, 0.0, self.V)  # (start, duration, speed before) of the belt's ramp
         self.integ = TSIntegrator(self.qs.F, b.u, self.rod.ut, b.bcs, rtol=self.opt.tol, atol=atol,
                                   order=self.opt.order, dt0=1e-3 * self.Tc, newton_atol=1e-3 * self.opt.tol,
                                   petsc_options=petsc_options, at_time=self._at_time)
@@ -383,15 +383,25 @@ class BeltSimulation:
         self._hold_stuck = False
         self._reset_records()
 
-    def _at_time(self, t: float) -> None:
-        """The belt speed at time t: V, after a smooth start-up ramp (C2 smoothstep)."""
-        t0, tau = self.ramp
+    def belt_speed(self, t: float) -> float:
+        """The belt speed at time t: from the speed before the ramp to V by a C2 smoothstep."""
+        t0, tau, V0 = self.ramp
         if tau <= 0.0 or t >= t0 + tau:
-            f = 1.0
-        else:
-            x = max(0.0, (t - t0) / tau)
-            f = x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
-        self.qs.set_V(f * self.V)
+            return self.V
+        x = max(0.0, (t - t0) / tau)
+        return V0 + (self.V - V0) * x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
+
+    def belt_position(self, t: float) -> float:
+        """How far the belt has moved since the start of this run's records (the integral of its speed)."""
+        t0, tau, V0 = self.ramp
+        if tau <= 0.0:
+            return self.V * (t - self.t0)
+        x = min(max(0.0, (t - t0) / tau), 1.0)
+        F = x**4 * (2.5 - 3.0 * x + x**2)              # the integral of the smoothstep, F(1) = 1/2
+        return V0 * (t - self.t0) + (self.V - V0) * (tau * F + max(0.0, t - t0 - tau))
+
+    def _at_time(self, t: float) -> None:
+        self.qs.set_V(self.belt_speed(t))
 
     # -- records -----------------------------------------------------------------------------------
     def _reset_records(self):
@@ -411,9 +421,12 @@ class BeltSimulation:
         self.k_period = 0
         self._acc = {"z": None}
         self.hanging0 = None
+        self.laid0 = 0.0
         self.t0 = 0.0
         self._next_snapshot = 0.0
         self._ycum = [0.0]
+        self.__dict__.pop("_n_measured", None)
+        self._yrange = [np.inf, -np.inf]      # y's range since the last section crossing
         self._section_set = 0.0
         self._next_section_check = 0.0
         self._next_straight_check = 0.0
@@ -450,7 +463,7 @@ class BeltSimulation:
         glued contact forbids a jump of the belt speed (the rates at the contact would be
         inconsistent with the coil's).
         """
-        self.ramp = (0.0, ramp * self.Tc)
+        self.ramp = (0.0, ramp * self.Tc, 0.0)
         vals = coil_problem.bvp.values()
         names = coil_problem.bvp.names
         cols = [vals[:, names.index(nm)] for nm in self.bvp.names[:16]] + [vals[:, names.index("L")]]
@@ -580,7 +593,16 @@ class BeltSimulation:
         g_prev = self._indicators(vals, None)
         while True:
             if self.t >= t_max - 1e-12 * self.Tc:
-                reason = f"no periodic orbit within t = {t_max:.4g} (best return distance {self.best_return:.2e})"
+                if self.periodic_at is not None:
+                    # periodic, but fewer periods recorded than asked: name it on those there are
+                    # (the period before the detection returned too)
+                    self._n_measured = max(1, int((self.t - self.periodic_at) / self.period) + 1)
+                    pattern = "periodic"
+                    reason = (f"measured on {self._n_measured} period(s) only: t = {t_max:.4g} reached "
+                              f"{self.t - self.periodic_at:.4g} after the orbit became periodic")
+                    break
+                reason = (f"no periodic orbit within t = {t_max:.4g} (best return distance {self.best_return:.2e} "
+                          f"of the orbit's size, tolerance {self.opt.return_tol:.1e})")
                 break
             if integ.stats.steps >= opt.max_steps:
                 reason = f"stopped after {opt.max_steps} steps"
@@ -730,7 +752,7 @@ class BeltSimulation:
         A_piece = self.area(piece)
         for k in range(1, len(s_piece)):
             self.trace["t_laid"].append(t)
-            self.trace["x"].append(piece[k, i["x0"]] - self.V * t)
+            self.trace["x"].append(piece[k, i["x0"]] - self.belt_position(t))
             self.trace["y"].append(piece[k, i["x1"]])
             self.trace["a"].append(float(np.sqrt(A_piece[k] / np.pi)))
         vol = float(L * P.integral(self.area(vals)[:, None], sigma_cut, 1.0)[0])
@@ -813,12 +835,12 @@ class BeltSimulation:
         for k, v in cs.items():
             c[k].append(v)
         self.trace["t_laid"].append(self.t)
-        self.trace["x"].append(cs["x"] - self.V * self.t)
+        self.trace["x"].append(cs["x"] - self.belt_position(self.t))
         self.trace["y"].append(cs["y"])
         self.trace["a"].append(float(np.sqrt(self.Q / (np.pi * cs["U_contact"] if cs["U_contact"] > 0 else np.inf))))
         # checks: volume, power, penetration
         hang = self.hanging_volume(vals)
-        laid = vals[0, i["Vl"]] * self.Q
+        laid = (vals[0, i["Vl"]] - self.laid0) * self.Q
         fed = self.Q * (self.t - self.t0)
         if fed > 0:
             self.max_mass_error = max(self.max_mass_error, abs(fed - (hang - self.hanging0) - laid) / fed)
@@ -851,26 +873,31 @@ class BeltSimulation:
     def _section(self, c: dict, cs: dict) -> None:
         """Poincare crossings (y upward through the section line), located on the dense output.
 
-        The section line y = const is the mean of y over [T_c, 3 T_c] after the start; a
-        return map needs a fixed line, so it is moved (and the crossings forgotten) only
-        when the orbit has not crossed it for 3 T_c (checked once a coiling period).
+        The section line y = const is the mean of y over the coiling period that follows the
+        belt's ramp (and at least one period after the start); a return map needs a fixed
+        line, so it is moved (to the mean over the last two periods, the crossings forgotten)
+        only when the orbit has not crossed it for 3 T_c (checked every quarter period).
         """
         import bisect
 
         t_last, y_last = c["t"][-1], c["y"][-1]
         self._ycum.append(self._ycum[-1] + 0.5 * (y_last + cs["y"]) * (self.t - t_last))
         if self.t >= self._next_section_check:
-            self._next_section_check = self.t + self.Tc
-            span = min(2 * self.Tc, self.t - self.t0 - self.Tc)
+            self._next_section_check = self.t + 0.25 * self.Tc
+            # the first line: the mean of y over the coiling period after the ramp (and at
+            # least one period after the start); later lines over the last two periods
+            settle = self.t0 + max(self.ramp[0] + self.ramp[1] - self.t0, self.Tc)
+            span = min(self.Tc if self.section is None else 2 * self.Tc, self.t - settle)
             last = self.crossings[-1][0] if self.crossings else self._section_set
             stale = self.section is not None and last < self.t - 3 * self.Tc
-            if span >= 2 * self.Tc and (self.section is None or stale):
+            if span >= (self.Tc if self.section is None else 2 * self.Tc) - 1e-12 and (self.section is None or stale):
                 k = bisect.bisect_left(c["t"], self.t - span)
                 self.section = (self._ycum[-1] - self._ycum[k]) / (self.t - c["t"][k])
                 self._section_set = self.t
                 self.crossings = []
         if self.section is None:
             return
+        self._yrange = [min(self._yrange[0], cs["y"]), max(self._yrange[1], cs["y"])]
         y0, y1 = y_last - self.section, cs["y"] - self.section
         if not (y0 < 0.0 <= y1):
             return
@@ -889,25 +916,42 @@ class BeltSimulation:
             else:
                 b, fb = m, fm
         th = float(np.arctan2(-ym[dof["d1"]], -ym[dof["d0"]]))
-        self.crossings.append((m, float(ym[dof["x0"]]), th))
+        # (t, x, theta, the lateral range of y over the orbit since the previous crossing)
+        self.crossings.append((m, float(ym[dof["x0"]]), th, float(self._yrange[1] - self._yrange[0])))
+        self._yrange = [cs["y"], cs["y"]]
 
     def _pattern_done(self):
-        """(pattern, reason) once measured; None to go on."""
+        """(pattern, reason) once measured; None to go on.
+
+        Periodic: the section state (x, theta) returns within ``return_tol`` times
+        min(1, w) after k crossings, twice in a row, w the lateral range of the orbit over
+        those k crossings in R_c (relative to the orbit's size, so that a small orbit
+        spiralling onto the straight thread is not mistaken for a periodic one), and the
+        orbit is not vanishingly small (w > 10 ``straight_tol``). Straight: the contact
+        has stopped moving (lateral range below ``straight_tol`` over a coiling period), or
+        the orbit shrinks geometrically (the same factor per crossing, to 1 %, for six
+        crossings, below 0.1 R_c): it is decaying onto the straight thread at that rate.
+        """
         opt = self.opt
         c = self.contact
         if self.periodic_at is None:
-            cr = self.crossings
+            t_ramp = self.ramp[0] + self.ramp[1]
+            cr = [x for x in self.crossings if x[0] > t_ramp]
             n = len(cr)
             for k in range(1, min(opt.max_crossings, (n - 1) // 2) + 1):
+                w = max(x[3] for x in cr[-k:]) / self.Rc
+                if w < 10 * opt.straight_tol:
+                    break
+                rel = min(1.0, w)
                 d1 = _return_distance(cr[-1], cr[-1 - k], self.Rc)
                 d2 = _return_distance(cr[-2], cr[-2 - k], self.Rc)
-                self.best_return = min(self.best_return, max(d1, d2))
-                if max(d1, d2) < opt.return_tol:
+                self.best_return = min(self.best_return, max(d1, d2) / rel)
+                if max(d1, d2) < opt.return_tol * rel:
                     # the smallest period: a divisor of k whose returns are within a few
                     # tolerances (the noise of the return map is that of the integration)
                     for j in range(1, k):
                         if k % j == 0 and all(_return_distance(cr[-1 - m], cr[-1 - m - j], self.Rc)
-                                              < 5 * opt.return_tol for m in range(k)):
+                                              < 5 * opt.return_tol * rel for m in range(k)):
                             k = j
                             break
                     d1 = _return_distance(cr[-1], cr[-1 - k], self.Rc)
@@ -915,11 +959,22 @@ class BeltSimulation:
                     self.k_period = k
                     self.period = cr[-1][0] - cr[-1 - k][0]
                     self.periodic_at = self.t
-                    self.return_distance = max(d1, d2)
+                    self.return_distance = max(d1, d2) / rel
                     self._acc = {"z": None}
-                    break
+                    return None
+            if n >= 7:
+                w = np.array([x[3] for x in cr[-7:]])
+                ratio = w[1:] / np.maximum(w[:-1], 1e-300)
+                if w[-1] < 0.1 * self.Rc and np.all(ratio < 0.97) and np.ptp(ratio) < 0.01 * np.mean(ratio):
+                    dt = (cr[-1][0] - cr[-7][0]) / 6
+                    self.decay_rate = float(np.log(np.mean(ratio)) / dt)
+                    self.period = np.nan
+                    self.return_distance = float(w[-1] / self.Rc)
+                    return "straight", (f"decaying onto the straight thread: the orbit shrinks by {np.mean(ratio):.4f} "
+                                        f"per crossing (rate {self.decay_rate:.4g}), lateral range "
+                                        f"{w[-1] / self.Rc:.2e} R_c now")
             # the straight pattern: no orbit, a contact that has stopped moving (checked once a period)
-            if self.t - self.t0 > 3 * self.Tc and self.t >= self._next_straight_check:
+            if self.t - self.t0 > 3 * self.Tc and self.t >= self._next_straight_check and self.t > t_ramp:
                 import bisect
                 self._next_straight_check = self.t + self.Tc
                 k = bisect.bisect_left(c["t"], self.t - self.Tc)
@@ -938,6 +993,11 @@ class BeltSimulation:
         sig = {}
         periodic = pattern == "periodic"
         if periodic:
+            # the period, averaged over the measured periods (crossing times on the dense output)
+            k, cr = self.k_period, self.crossings
+            n = max(1, min(self.n_measured, (len(cr) - 1) // max(k, 1)))
+            if k >= 1 and len(cr) > n * k:
+                self.period = (cr[-1][0] - cr[-1 - n * k][0]) / n
             name, sig = self.classify()
             if name in BELT_PATTERNS:
                 pattern = name
@@ -955,12 +1015,18 @@ class BeltSimulation:
                        wall_time_s=wall, stats=st.as_dict(),
                        measure_from=float(self.periodic_at) if self.periodic_at is not None else np.nan)
 
+    @property
+    def n_measured(self) -> int:
+        """The number of periods the pattern is measured on."""
+        return getattr(self, "_n_measured", self.opt.measure_periods)
+
     def measured(self) -> dict:
         """The contact series over the measured periods (the last ``measure_periods`` periods)."""
         c = {k: np.asarray(v) for k, v in self.contact.items()}
-        t0 = self.t - self.opt.measure_periods * self.period if np.isfinite(self.period) else self.t - self.Tc
-        sel = c["t"] >= t0 - 1e-12
-        return {k: v[sel] for k, v in c.items()}
+        t0 = self.t - self.n_measured * self.period if np.isfinite(self.period) else self.t - self.Tc
+        # from the last sample at or before t0, so that interpolation covers the whole window
+        k = max(int(np.searchsorted(c["t"], t0 - 1e-12, side="right")) - 1, 0)
+        return {k_: v[k:] for k_, v in c.items()}
 
     def classify(self) -> tuple[str, dict]:
         """The geometrical model's name of the measured orbit and its signature."""
@@ -968,15 +1034,16 @@ class BeltSimulation:
 
         m = self.measured()
         T = self.period
-        n_per = self.opt.measure_periods
+        n_per = self.n_measured
         n = 400
         tt = m["t"][-1] - T * n_per + np.linspace(0.0, n_per * T, n_per * n + 1)
         th = np.unwrap(m["theta"])
         traj = np.column_stack([np.interp(tt, m["t"], m["x"]) / self.Rc, np.interp(tt, m["t"], m["y"]) / self.Rc,
                                 np.interp(tt, m["t"], th)])
         # mirror symmetry with a half-period shift: (x, y, theta)(t + T/2) = (x, -y, -theta) (mod 2 pi)
-        half = traj[n // 2: n // 2 + n + 1]
-        base = traj[: n + 1]
+        m_len = min(n + 1, len(traj) - n // 2)
+        half = traj[n // 2: n // 2 + m_len]
+        base = traj[:m_len]
         dth = (half[:, 2] + base[:, 2] + np.pi) % (2 * np.pi) - np.pi
         sym_err = max(np.max(np.abs(half[:, 0] - base[:, 0])), np.max(np.abs(half[:, 1] + base[:, 1])),
                       np.max(np.abs(dth)))
@@ -989,13 +1056,27 @@ class BeltSimulation:
         return patterns.classify(sig, v), d
 
     # -- checkpoints ----------------------------------------------------------------------------------------
+    #: scalar state of a run saved in a checkpoint besides the arrays (restored as floats)
+    _CK_SCALARS = ("t", "t0", "hanging0", "laid0", "max_mass_error", "max_power_error", "max_penetration",
+                   "best_return", "_next_snapshot", "section_value", "_section_set", "_next_section_check",
+                   "_next_straight_check", "periodic_at_value", "period", "k_period", "return_distance_value",
+                   "V")
+
     def checkpoint(self) -> dict:
-        """Everything needed to continue the run (numpy arrays and scalars)."""
-        ck = {"y": self.integ.y.getArray().copy(), "t": self.t, "t0": self.t0, "dt": self.integ.dt,
-              "hanging0": self.hanging0, "max_mass_error": self.max_mass_error,
-              "max_power_error": self.max_power_error, "max_penetration": self.max_penetration,
-              "best_return": self.best_return, "next_snapshot": self._next_snapshot,
-              "stats": np.array([self.integ.stats.steps, self.integ.stats.rejected])}
+        """Everything needed to continue the run exactly (numpy arrays and scalars).
+
+        The TS history is not saved: a resumed run restarts BDF at order 1 from the state
+        (its steps differ from an uninterrupted run's by the integration tolerance).
+        """
+        self.section_value = np.nan if self.section is None else float(self.section)
+        self.periodic_at_value = np.nan if self.periodic_at is None else float(self.periodic_at)
+        self.return_distance_value = float(getattr(self, "return_distance", np.nan))
+        ck = {k: float(getattr(self, k)) for k in self._CK_SCALARS}
+        ck.update(y=self.integ.y.getArray().copy(), dt=self.integ.dt, mode=np.array(self.mode),
+                  hold_stuck=float(self._hold_stuck), ramp=np.array(self.ramp, dtype=float),
+                  stats=np.array([self.integ.stats.steps, self.integ.stats.rejected]),
+                  crossings=np.array(self.crossings, dtype=float).reshape(-1, 4), ycum=np.array(self._ycum),
+                  yrange=np.array(self._yrange))
         for k, v in self.contact.items():
             ck[f"contact_{k}"] = np.asarray(v)
         for k, v in self.trace.items():
@@ -1004,16 +1085,28 @@ class BeltSimulation:
                                   e.laid_volume, e.hanging_volume_change] for e in self.events]).reshape(-1, 7)
         ck["snapshot_t"] = np.array([s[0] for s in self.snapshots])
         ck["snapshot_vals"] = np.array([s[1] for s in self.snapshots]) if self.snapshots else np.zeros((0,))
+        if self._acc["z"] is not None:
+            ck["acc_z"], ck["acc_sum"], ck["acc_w"] = self._acc["z"], self._acc["sum"], self._acc["w"]
         return ck
 
     def start_checkpoint(self, ck) -> None:
-        """Continue from :meth:`checkpoint` data (TS restarts at order 1 from its state)."""
+        """Continue an interrupted run from :meth:`checkpoint` data (TS restarts at order 1)."""
+        if abs(float(ck["V"]) - self.V) > 1e-12 * max(1.0, abs(self.V)):
+            raise ValueError(f"the checkpoint is of a run at V = {float(ck['V'])}, not {self.V}")
         self._reset_records()
-        self.t, self.t0 = float(ck["t"]), float(ck["t0"])
-        self.hanging0 = float(ck["hanging0"])
-        self.max_mass_error, self.max_power_error = float(ck["max_mass_error"]), float(ck["max_power_error"])
-        self.max_penetration, self.best_return = float(ck["max_penetration"]), float(ck["best_return"])
-        self._next_snapshot = float(ck["next_snapshot"])
+        for k in self._CK_SCALARS:
+            setattr(self, k, float(ck[k]))
+        self.k_period = int(self.k_period)
+        self.section = None if np.isnan(self.section_value) else self.section_value
+        self.periodic_at = None if np.isnan(self.periodic_at_value) else self.periodic_at_value
+        if np.isnan(self.return_distance_value):
+            del self.return_distance_value
+        else:
+            self.return_distance = self.return_distance_value
+        self.ramp = tuple(float(v) for v in np.asarray(ck["ramp"]))
+        self.crossings = [tuple(map(float, r)) for r in np.asarray(ck["crossings"]).reshape(-1, 4)]
+        self._yrange = [float(v) for v in np.asarray(ck["yrange"])]
+        self._ycum = list(np.asarray(ck["ycum"], dtype=float))
         for k in self.contact:
             self.contact[k] = list(np.asarray(ck[f"contact_{k}"]))
         for k in self.trace:
@@ -1022,7 +1115,11 @@ class BeltSimulation:
             self.events.append(BeltEvent(EVENT_KINDS[int(row[0])], *map(float, row[1:])))
         vals = np.asarray(ck["snapshot_vals"])
         self.snapshots = [(float(t), vals[j]) for j, t in enumerate(np.asarray(ck["snapshot_t"]))]
-        # the Poincare section history is rebuilt as the run goes on
+        if "acc_z" in ck:
+            self._acc = {"z": np.asarray(ck["acc_z"]), "sum": np.asarray(ck["acc_sum"]).copy(),
+                         "w": float(ck["acc_w"])}
+        self.set_mode(str(ck["mode"]))
+        self._hold_stuck = bool(float(ck["hold_stuck"]))
         y = np.asarray(ck["y"])
         self.bvp.u.x.array[:] = y
         self.integ.restart(self.t, y, float(ck["dt"]))
@@ -1031,6 +1128,32 @@ class BeltSimulation:
         # the last recorded contact point is the state itself: drop it (run() records it again)
         for k in self.contact:
             self.contact[k].pop()
+        self._ycum.pop()
+
+    def start_state(self, ck, ramp: float = 1.0, perturbation: float = 0.0) -> None:
+        """Start a new run (new records) from the final state of another run, e.g. at another V.
+
+        The belt speed goes from that run's V to this one's over ``ramp`` coiling periods
+        (the glued contact forbids a jump). The state keeps its contact mode; with
+        ``perturbation`` (in R_c) it is kicked as a fresh start is (see :meth:`_perturb`),
+        so that a state left on an unstable steady thread does not stay there forever.
+        """
+        self._reset_records()
+        y = np.asarray(ck["y"])
+        self.t = self.t0 = float(ck["t"])
+        self.ramp = (self.t, ramp * self.Tc if abs(float(ck["V"]) - self.V) > 0 else 0.0, float(ck["V"]))
+        self.set_mode(str(ck["mode"]))
+        self._hold_stuck = bool(float(ck["hold_stuck"]))
+        self.bvp.u.x.array[:] = y
+        if perturbation and self.mode == "laying":
+            self._perturb(perturbation)
+            y = self.bvp.u.x.array.copy()
+        vals = self._nodal()
+        self.hanging0 = self.hanging_volume(vals)
+        self.laid0 = float(vals[0, self.i["Vl"]])
+        self._next_snapshot = self.t
+        self.integ.restart(self.t, y, max(1e-3 * self.Tc, min(float(ck["dt"]), 0.01 * self.Tc)))
+        self._newton_scales()
 
 
 def _return_distance(a, b, R_c: float) -> float:

@@ -1,0 +1,277 @@
+"""A belt run from parameters to results: the driver shared by the belt cases, and its files.
+
+:func:`prepare` solves the steady coil (the scales U_c, Omega_c, R_c and the standard start)
+once; :func:`run_belt` builds a :class:`~solver.rod.belt.BeltSimulation` at one belt speed,
+starts it (from the coil, from the dragged thread, or from another run's final state), runs
+it with checkpoints, and returns the simulation, its outcome and the summary;
+:func:`write_belt_folder` writes a results folder from them. ``belt``, ``belt_ramp``,
+``kappa_fit`` and ``phase_diagram`` all go through these three, so a pattern is measured
+and named the same way everywhere.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from solver.results import write_bytes_atomic, write_columns, write_json
+
+#: start kinds of a run
+STARTS = ("coiling", "dragged", "state")
+
+
+@dataclass
+class CoilReference:
+    """The steady coil of the thread: the scales of a belt run and its standard start."""
+
+    problem: object
+    result: object
+    thread: object
+    disc: object
+    wall_time_s: float
+
+    @property
+    def U_c(self) -> float:
+        """The steady coiling speed."""
+        return float(self.result.U_c)
+
+    @property
+    def Omega_c(self) -> float:
+        """The coiling frequency."""
+        return float(self.result.Omega_c)
+
+    @property
+    def R_c(self) -> float:
+        """The coil radius."""
+        return float(self.result.R_c)
+
+    @property
+    def T_c(self) -> float:
+        """The coiling period 2 pi/Omega_c."""
+        return 2 * math.pi / self.Omega_c
+
+
+def prepare(thread, disc, petsc_options=None) -> CoilReference:
+    """Solve the steady coil of ``thread`` (raises SolveError when there is none)."""
+    from solver.rod.steady import solve_steady
+
+    t0 = time.perf_counter()
+    prob, res = solve_steady(thread, disc, petsc_options)
+    return CoilReference(prob, res, thread, disc, time.perf_counter() - t0)
+
+
+def default_ramp(V_over_Uc: float) -> float:
+    """The belt's start-up ramp in coiling periods: max(1, 2 V/U_c).
+
+    Measured at H = 1: one period suffices up to 0.8 U_c; faster belts need a gentler
+    start (at 1.1 U_c one period ends in a touchdown chain, 2.2 periods do not).
+    """
+    return max(1.0, 2.0 * V_over_Uc)
+
+
+def save_checkpoint(path: Path, ck: dict, meta: dict) -> None:
+    """Write a checkpoint (npz, atomically) with a JSON record of the run it belongs to."""
+    import io
+    import json
+
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.array(json.dumps(meta, sort_keys=True, default=str)), **ck)
+    write_bytes_atomic(Path(path), buf.getvalue())
+
+
+def load_checkpoint(path: Path) -> tuple[dict, dict]:
+    """(checkpoint arrays, meta record) of a checkpoint file."""
+    import json
+
+    with np.load(path, allow_pickle=False) as z:
+        ck = {k: z[k] for k in z.files if k != "meta"}
+        meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+    return ck, meta
+
+
+def run_belt(ref: CoilReference, V: float, *, options=None, start: str = "coiling", state: dict | None = None,
+             perturbation: float = 1e-3, ramp: float | None = None, t_max: float, progress=None,
+             checkpoint_path: Path | None = None, checkpoint_meta: dict | None = None, resume: dict | None = None,
+             petsc_options=None):
+    """Run the thread of ``ref`` on a belt at speed V until its pattern is measured or ``t_max``.
+
+    Args:
+        ref: the steady coil (:func:`prepare`).
+        V: belt speed.
+        options: :class:`~solver.rod.belt.BeltOptions`.
+        start: ``coiling`` (the steady coil, perturbed, the belt ramped up from rest),
+            ``dragged`` (the steady dragged thread at V, perturbed) or ``state`` (``state``:
+            another run's final checkpoint, the belt ramped from its speed to V).
+        perturbation: size of the generic perturbation (in R_c).
+        ramp: the belt's ramp in coiling periods (None: :func:`default_ramp`).
+        t_max: the longest simulated time of this run (from its start).
+        progress: called with the simulated time since the start after each step.
+        checkpoint_path: where to write a checkpoint every coiling period (resumable).
+        checkpoint_meta: what identifies the run in its checkpoint.
+        resume: an interrupted run's checkpoint to continue (instead of starting).
+
+    Returns:
+        (simulation, BeltRun).
+    """
+    from solver.rod.belt import BeltSimulation
+
+    sim = BeltSimulation(ref.thread, ref.disc, V, ref.result, options, petsc_options)
+    r = default_ramp(V / ref.U_c) if ramp is None else ramp
+    if resume is not None:
+        sim.start_checkpoint(resume)
+    elif start == "coiling":
+        sim.start_coiling(ref.problem, perturbation, ramp=r)
+    elif start == "dragged":
+        from solver.rod.dragged import solve_dragged
+        drag, _ = solve_dragged(ref.thread, V, ref.disc, petsc_options)
+        sim.start_dragged(drag, perturbation)
+    elif start == "state":
+        sim.start_state(state, ramp=r, perturbation=perturbation)
+    else:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
+    t_start = sim.t0
+    ck_fn = None
+    if checkpoint_path is not None:
+        def ck_fn(ck):
+            save_checkpoint(checkpoint_path, ck, checkpoint_meta or {})
+    prog = None if progress is None else (lambda t: progress(t - t_start))
+    run = sim.run(t_start + t_max, progress=prog, checkpoint=ck_fn, checkpoint_every=ref.T_c)
+    return sim, run
+
+
+def belt_summary(sim, run, ref: CoilReference) -> dict:
+    """The summary of a belt run: pattern, period, sizes, checks and cost."""
+    c = {k: np.asarray(v) for k, v in sim.contact.items()}
+    periodic = bool(run.periodic) and run.pattern not in ("not_periodic", "other")
+    period = float(run.period) if np.isfinite(run.period) else None
+    m = sim.measured()
+    if run.pattern == "straight":
+        half_width = 0.0
+    elif m["t"].size:
+        half_width = 0.5 * float(np.ptp(m["y"]))
+    else:
+        half_width = float("nan")
+    sel = m["t"]
+    if sel.size > 1:
+        w = np.diff(sel)
+        Uc_mean = float(np.sum(0.5 * (m["U_contact"][1:] + m["U_contact"][:-1]) * w) / np.sum(w))
+    else:
+        Uc_mean = float(c["U_contact"][-1]) if c["U_contact"].size else float("nan")
+    out = {"pattern": run.pattern, "periodic": periodic, "reason": run.reason,
+           "period": period, "frequency_over_Omega_c": (2 * math.pi / period / ref.Omega_c) if period else None,
+           "wavelength": sim.V * period if period else None,
+           "amplitude_over_R_c": half_width / ref.R_c,
+           "U_contact_mean_over_U_c": Uc_mean / ref.U_c,
+           "V": sim.V, "V_over_U_c": sim.V / ref.U_c, "U_c": ref.U_c, "Omega_c": ref.Omega_c, "R_c": ref.R_c,
+           "T_c": ref.T_c, "simulated_time": float(sim.t - sim.t0), "steps": int(run.steps),
+           "rejected_steps": int(run.rejected_steps), "touchdowns": int(run.touchdowns), "rolls": int(run.rolls),
+           "sticks": int(run.sticks), "mass_balance": float(run.mass_balance),
+           "power_balance": float(run.power_balance), "max_penetration": float(run.max_penetration),
+           "max_penetration_over_R_c": float(run.max_penetration) / ref.R_c,
+           "return_distance": float(run.return_distance), "periods_measured": sim.n_measured if period else 0,
+           "measure_from": None if not np.isfinite(run.measure_from) else float(run.measure_from - sim.t0),
+           "signature": run.signature, "decay_rate": getattr(sim, "decay_rate", None),
+           "laid_length": float(sim._nodal()[0, sim.i["Ll"]]), "belt_travel": float(sim.belt_position(sim.t)),
+           "wall_time_s": float(run.wall_time_s),
+           "wall_time_per_coiling_period_s": float(run.wall_time_s) / max((sim.t - sim.t0) / ref.T_c, 1e-300),
+           "integrator": run.stats}
+    return out
+
+
+def snapshot_table(sim, vals) -> dict:
+    """The hanging thread of a nodal state: s, x, y, z, a, U (nodes in arc-length order)."""
+    i = sim.i
+    L = vals[0, i["L"]]
+    return {"s": sim.bvp.sigma * L, "x": vals[:, i["x0"]], "y": vals[:, i["x1"]], "z": vals[:, i["x2"]],
+            "a": np.sqrt(sim.area(vals) / math.pi), "U": vals[:, i["U"]] * sim.thread.U0}
+
+
+def radius_profile(sim, ref: CoilReference) -> dict | None:
+    """The time-averaged a(z) over the measured periods against steady coiling's, on the same heights."""
+    acc = sim._acc
+    prof = ref.problem.profiles()
+    if acc.get("z") is None or acc["w"] <= 0:
+        return None
+    z = acc["z"]
+    o = np.argsort(prof["z"])
+    a_coil = np.interp(z, prof["z"][o], prof["a"][o])
+    return {"z": z, "a_mean": acc["sum"] / acc["w"], "a_steady_coiling": a_coil}
+
+
+def write_thread_series(out: Path, sim, name: str = "thread") -> list[str]:
+    """The hanging thread at every snapshot as an XDMF time series (HDF5 heavy data).
+
+    The mesh is the reference line (s, 0, 0) of the first snapshot; the point data
+    ``position`` is the centreline and ``displacement`` = position - reference, so that
+    ParaView's "Warp By Vector" (displacement, scale 1) shows the thread as it moves. Also
+    radius ``a`` and speed ``U``.
+    """
+    import meshio
+
+    if not sim.snapshots:
+        return []
+    n = sim.snapshots[0][1].shape[0]
+    s0 = snapshot_table(sim, sim.snapshots[0][1])["s"]
+    ref_pts = np.column_stack([s0, np.zeros(n), np.zeros(n)])
+    cells = [("line", np.column_stack([np.arange(n - 1), np.arange(1, n)]))]
+    import contextlib
+
+    # meshio writes the heavy data (.h5) relative to the working folder: write from the folder
+    with contextlib.chdir(Path(out)), meshio.xdmf.TimeSeriesWriter(f"{name}.xdmf") as w:
+        w.write_points_cells(ref_pts, cells)
+        for t, vals in sim.snapshots:
+            tab = snapshot_table(sim, vals)
+            pos = np.column_stack([tab["x"], tab["y"], tab["z"]])
+            w.write_data(float(t), point_data={"position": pos, "displacement": pos - ref_pts, "a": tab["a"],
+                                               "U": tab["U"], "s": tab["s"]})
+    return [f"{name}.xdmf", f"{name}.h5"]
+
+
+def write_belt_folder(out: Path, sim, run, ref: CoilReference, summary: dict, ck_meta: dict) -> list[str]:
+    """contact.csv, trace.csv, snapshot.csv, radius_profile.csv, events.csv, thread.xdmf, checkpoint.npz."""
+    out = Path(out)
+    c = {k: np.asarray(v) for k, v in sim.contact.items()}
+    write_columns(out / "contact.csv", {"t": c["t"] - sim.t0, **{k: c[k] for k in
+                                        ("x", "y", "r", "psi", "theta", "phi", "kappa", "kappa_z", "U_contact", "L")}})
+    tr = {k: np.asarray(v) for k, v in sim.trace.items()}
+    write_columns(out / "trace.csv", {"t_laid": tr["t_laid"] - sim.t0, "x": tr["x"], "y": tr["y"], "a": tr["a"]})
+    write_columns(out / "snapshot.csv", snapshot_table(sim, sim._nodal()))
+    ev = sim.events
+    write_columns(out / "events.csv", {"kind": np.array([e.kind for e in ev], dtype=object),
+                                       "t": np.array([e.t - sim.t0 for e in ev]),
+                                       "s": np.array([e.s for e in ev]),
+                                       "L_before": np.array([e.L_before for e in ev]),
+                                       "laid_length": np.array([e.laid_length for e in ev]),
+                                       "laid_volume": np.array([e.laid_volume for e in ev]),
+                                       "hanging_volume_change": np.array([e.hanging_volume_change for e in ev])})
+    files = ["contact.csv", "trace.csv", "snapshot.csv", "events.csv"]
+    rp = radius_profile(sim, ref)
+    if rp is not None:
+        write_columns(out / "radius_profile.csv", rp)
+        files.append("radius_profile.csv")
+        summary["radius_profile_max_relative_difference"] = float(np.max(np.abs(rp["a_mean"] / rp["a_steady_coiling"]
+                                                                               - 1)))
+    files += write_thread_series(out, sim)
+    save_checkpoint(out / "checkpoint.npz", sim.checkpoint(), ck_meta)
+    files.append("checkpoint.npz")
+    return files
+
+
+def write_case_folder(out: Path, sim, run, ref: CoilReference, params: dict, ck_meta: dict, *, draw: bool = True,
+                      extra: dict | None = None) -> dict:
+    """A complete ``belt`` results folder (summary, files, pictures) of one run; returns the summary.
+
+    Used by the ``belt`` case for its folder and by the sweeps for the folder of each run.
+    """
+    from postprocess import plot_folder
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = belt_summary(sim, run, ref)
+    summary.update(params=params, coil_solve_s=ref.wall_time_s, **(extra or {}))
+    write_json(out / "params.json", params)
+    files = write_belt_folder(out, sim, run, ref, summary, ck_meta)
+    return plot_folder(out, "belt", {**summary, "files": sorted(["summary.json", "params.json", *files])}, draw=draw)

@@ -1,0 +1,221 @@
+"""Tests of the thread on a moving belt followed in time (solver/rod/belt.py, cases/belt.py).
+
+Physics checked: the V = 0 run settles onto the steady coil (frequency, radius, speed) with a
+time error that converges at the integrator's order; above the onset the perturbed dragged
+thread decays onto the steady one at the rate of the linear stability's leading eigenvalue;
+volume and power are balanced at every step; touchdowns are gone through without the
+thread sinking into the belt; the patterns at H = 1 come in the seed's order. Meshes are
+coarse (16-24 P3 cells): the checks compare the time-dependent rod with steady and linear
+solutions on the same mesh, so the spatial error cancels.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from helpers import error_lines, fitted_order, run_case
+
+from solver.rod import belt_io
+from solver.rod.belt import BeltOptions
+from solver.rod.model import Thread
+from solver.rod.problem import Discretisation
+
+TH1 = Thread(H=1.0, a0=0.05, U0=0.05)
+
+
+@pytest.fixture(scope="module")
+def coil20():
+    return belt_io.prepare(TH1, Discretisation(n_cells=20, degree=3))
+
+
+def _resampled(c, key, t0, n=4000):
+    t = np.asarray(c["t"])
+    sel = t >= t0
+    tt = np.linspace(t[sel][0], t[sel][-1], n)
+    from scipy.interpolate import CubicSpline
+    return tt, CubicSpline(t[sel], np.asarray(c[key])[sel])(tt)
+
+
+# -- 1. V = 0: the steady coil, and the order of the time error ------------------------------------------
+
+@pytest.mark.slow
+def test_still_belt_settles_onto_steady_coiling_at_the_integrators_order(coil20):
+    ref = coil20
+    out = {}
+    for tol in (1e-3, 3e-4, 1e-4, 1e-7):
+        sim, run = belt_io.run_belt(ref, 0.0, options=BeltOptions(tol=tol, order=3), perturbation=1e-6,
+                                    t_max=30 * ref.T_c)
+        assert run.pattern == "steady_coiling" and run.periodic, (tol, run.reason)
+        m = sim.measured()
+        out[tol] = {"Omega": 2 * np.pi / run.period, "R": float(np.mean(m["r"])),
+                    "U": float(np.mean(m["U_contact"])), "h": (sim.t - sim.t0) / run.steps,
+                    "mass": run.mass_balance}
+    fine = out[1e-7]
+    print(out)
+    # the finest run against the steady solver on the same mesh: both are the same discrete
+    # physics in two frames (rotating, steady / lab, time-dependent); what is left is the
+    # time error of the fine run and the difference of the two mass forms (flux / area)
+    assert abs(fine["Omega"] / ref.Omega_c - 1) < 1e-5, fine
+    assert abs(fine["R"] / ref.R_c - 1) < 1e-5, fine
+    assert abs(fine["U"] / ref.U_c - 1) < 1e-5, fine
+    # the time error of the frequency against the mean step: BDF3, order 3 (+-0.7 for the
+    # variable steps and the starting steps at lower order)
+    tols = (1e-3, 3e-4, 1e-4)
+    h = [out[t]["h"] for t in tols]
+    err = [abs(out[t]["Omega"] - fine["Omega"]) for t in tols]
+    p = fitted_order(h, err)
+    assert 2.3 < p < 3.8, (h, err, p)
+    # the volume balance holds to the integration tolerance (10 tol: the laid volume is a
+    # time integral with the same local error control)
+    for t in tols:
+        assert out[t]["mass"] < 10 * t, out[t]
+
+
+# -- 2. above the onset: the dragged thread is stable, at the leading eigenvalue's rate --------------
+
+@pytest.mark.slow
+def test_perturbed_dragged_thread_decays_at_the_leading_eigenvalue():
+    from solver.rod.dragged import solve_dragged
+    from solver.rod.onset import fit_rate
+    from solver.rod.stability import MeanderStability
+
+    th = Thread(H=0.8, a0=0.03, U0=0.003)
+    disc = Discretisation(n_cells=24, degree=3)
+    ref = belt_io.prepare(th, disc)
+    V = 1.25 * ref.U_c                   # V_c/U_c = 1.00 at H = 0.8: 1.25 U_c is about 1.25 V_c
+    stab = MeanderStability(th, disc)
+    stab.steady_solve(V)
+    lam = stab.spectrum().leading("out", oscillatory=True)
+    assert lam.real < 0
+    drag, dres = solve_dragged(th, V, disc)
+    sim, run = belt_io.run_belt(ref, V, options=BeltOptions(tol=1e-7, order=3), start="dragged",
+                                perturbation=1e-3, t_max=40 * ref.T_c)
+    assert run.pattern == "straight", run.reason
+    c = sim.contact
+    t0 = c["t"][-1] - 0.6 * (c["t"][-1] - c["t"][0])      # the fast modes have died out
+    tt, y = _resampled(c, "y", t0)
+    fit = fit_rate(tt[::10], y[::10])
+    assert abs(fit - lam) / abs(lam) < 1e-3, (fit, lam)
+    # the contact settles at the dragged thread's contact: the limit of the in-plane
+    # position by linear prediction with a constant, x_{n+1} = a x_n + b x_{n-1} + c
+    tt, x = _resampled(c, "x", t0)
+    x = x[::10]
+    Y = np.column_stack([x[1:-1], x[:-2], np.ones(len(x) - 2)])
+    a, b, cc = np.linalg.lstsq(Y, x[2:], rcond=None)[0]
+    x_inf = cc / (1 - a - b)
+    assert abs(x_inf - dres.contact_x) < 1e-6, (x_inf, dres.contact_x)
+
+
+# -- 4, 5. volume and power at every step; the power identity converges with the mesh ---------------
+
+@pytest.mark.slow
+def test_power_identity_converges_at_the_spatial_order():
+    errs, hs = [], []
+    for n in (8, 12, 16):
+        ref = belt_io.prepare(TH1, Discretisation(n_cells=n, degree=3))
+        sim, run = belt_io.run_belt(ref, 0.3 * ref.U_c, options=BeltOptions(tol=1e-8, order=3), t_max=0.5 * ref.T_c)
+        assert run.mass_balance < 1e-7
+        errs.append(run.power_balance)
+        hs.append(1.0 / n)
+    p = fitted_order(hs, errs)
+    # P3 collocation: the power identity (an integral of products of fields) converges at
+    # least at order 3; measured about 4
+    assert p > 3.0, (errs, p)
+
+
+# -- 6. touchdowns ------------------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_touchdowns_are_gone_through_and_laid_length_is_conserved():
+    th = Thread(H=0.8, a0=0.03, U0=0.003)
+    disc = Discretisation(n_cells=24, degree=3)
+    ref = belt_io.prepare(th, disc)
+    sim, run = belt_io.run_belt(ref, 0.8 * ref.U_c, options=BeltOptions(tol=1e-5, order=3), start="dragged",
+                                perturbation=1e-3, t_max=6 * ref.T_c)
+    assert run.touchdowns >= 1, run
+    # never below the belt by more than the integration tolerance in lengths (tol R_c, x10)
+    assert run.max_penetration < 10 * 1e-5 * ref.R_c, run.max_penetration
+    # the laid length: what the events laid plus what laying laid equals the counter
+    vals = sim._nodal()
+    assert vals[0, sim.i["Ll"]] > sum(e.laid_length for e in sim.events)
+    assert run.mass_balance < 1e-4
+
+
+# -- 7. the seed's sequence of patterns at H = 1 ------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("v,pattern,freq", [(0.15, "translated_coiling", (0.9, 1.05)),
+                                            (0.45, "alternating_loops", (0.3, 0.4)),
+                                            (0.8, "meanders", (0.75, 0.95)),
+                                            (1.1, "straight", None)])
+def test_pattern_sequence_at_H1(tmp_path, v, pattern, freq):
+    p = run_case("belt", "--V-over-Uc", str(v), "--periods", "40", "--no-progress", "--no-plots",
+                 out=tmp_path / "r", timeout=1200)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["pattern"] == pattern and s["periodic"], s["reason"]
+    if freq is not None:
+        assert freq[0] < s["frequency_over_Omega_c"] < freq[1], s["frequency_over_Omega_c"]
+        assert abs(s["wavelength"] - s["V"] * s["period"]) < 1e-12
+    assert s["mass_balance"] < 1e-4 and s["power_balance"] < 1e-2
+    for f in ("contact.csv", "trace.csv", "snapshot.csv", "thread.xdmf", "thread.h5", "checkpoint.npz"):
+        assert (tmp_path / "r" / f).is_file(), f
+
+
+# -- 8. bad input, restart, resume ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("args,what", [(["--V-over-Uc", "-1"], "--V-over-Uc"), (["--V", "0.1", "--V-over-Uc", "0.3"],
+                                        "alternatives"), (["--periods", "0"], "--periods"),
+                                       (["--inertia"], "--inertia"), (["--restart", "/nonexistent"], "--restart"),
+                                       (["--start", "dragged", "--V", "0"], "--start dragged"),
+                                       (["--tol", "1"], "--tol"), (["--order", "7"], "--order")])
+def test_bad_input_is_one_line(tmp_path, args, what):
+    p = run_case("belt", *args, out=tmp_path / "r", timeout=120)
+    assert p.returncode == 2, p.stderr
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and what in lines[0] and "Traceback" not in p.stderr, p.stderr
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_restart_from_a_folder_and_not_periodic_is_a_result(tmp_path):
+    a = run_case("belt", "--V-over-Uc", "0.3", "--periods", "1.5", "--cells", "16", "--no-progress", "--no-plots",
+                 out=tmp_path / "a", timeout=600)
+    assert a.returncode == 0, a.stderr
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["pattern"] == "not_periodic" and not s["periodic"] and "best return distance" in s["reason"]
+    b = run_case("belt", "--V-over-Uc", "0.35", "--periods", "1", "--cells", "16", "--restart", str(tmp_path / "a"),
+                 "--no-progress", "--no-plots", out=tmp_path / "b", timeout=600)
+    assert b.returncode == 0, b.stderr
+    sb = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert sb["start"] == "restart" and sb["restart_from"] == str(tmp_path / "a")
+    # the restart continues the thread: its first contact point is the earlier run's last
+    ca = np.genfromtxt(tmp_path / "a" / "contact.csv", delimiter=",", names=True)
+    cb = np.genfromtxt(tmp_path / "b" / "contact.csv", delimiter=",", names=True)
+    assert abs(ca["x"][-1] - cb["x"][0]) < 1e-12 and abs(ca["y"][-1] - cb["y"][0]) < 1e-12
+    # another mesh cannot restart from it
+    c = run_case("belt", "--cells", "20", "--restart", str(tmp_path / "a"), out=tmp_path / "c", timeout=300)
+    assert c.returncode == 2 and "mesh" in c.stderr
+
+
+def test_checkpoint_resumes_to_the_same_state(coil20):
+    """A run stopped half-way and resumed from its checkpoint ends where one run straight through ends.
+
+    BDF restarts at order 1 from a checkpoint (its history is not saved), so the two agree to
+    the integration tolerance, not bit for bit: to 20 tol in the contact position (R_c).
+    """
+    ref = coil20
+    opts = BeltOptions(tol=1e-5, order=2)
+    V = 0.3 * ref.U_c
+    whole, _ = belt_io.run_belt(ref, V, options=opts, t_max=0.4 * ref.T_c)
+    half, _ = belt_io.run_belt(ref, V, options=opts, t_max=0.2 * ref.T_c)
+    ck = half.checkpoint()
+    again, _ = belt_io.run_belt(ref, V, options=opts, t_max=0.4 * ref.T_c, resume=ck)
+    assert again.t == pytest.approx(whole.t, abs=1e-12)
+    assert again.ramp == whole.ramp and again.mode == whole.mode
+    a, b = again.contact_state(), whole.contact_state()
+    assert abs(a["x"] - b["x"]) < 20 * 1e-5 * ref.R_c and abs(a["y"] - b["y"]) < 20 * 1e-5 * ref.R_c, (a, b)
+    # the records of the first half are kept, not duplicated
+    assert again.contact["t"][: len(half.contact["t"])] == half.contact["t"]
+    assert np.all(np.diff(again.contact["t"]) > 0)

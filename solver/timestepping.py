@@ -148,12 +148,15 @@ class TSIntegrator:
         prefix = f"belt{id(self)}_"
         ts.setOptionsPrefix(prefix)
         opts = PETSc.Options()
+        # LU with quotient minimum degree: on the rod's block-banded Jacobian (2420 dofs, 100
+        # nonzeros a row at 40 P3 cells) its numeric refactorisation measured 11.6 ms
+        # against 23.5 ms with nested dissection (fill 240k against 264k), MUMPS 65 ms
         merged = {"ts_bdf_order": order, "ts_adapt_type": "basic", "ts_adapt_dt_min": dt_min,
                   "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
                   "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton + 4,
                   "snes_atol": newton_atol * n**0.5, "snes_rtol": 1e-300, "snes_stol": 1e-300,
                   "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
-                  "pc_factor_mat_ordering_type": "nd"}
+                  "pc_factor_mat_ordering_type": "qmd"}
         merged.update(petsc_options or {})
         for k, v in merged.items():
             opts[prefix + k] = v

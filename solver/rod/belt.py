@@ -406,8 +406,10 @@ class BeltSimulation:
     # -- records -----------------------------------------------------------------------------------
     def _reset_records(self):
         self.contact: dict[str, list] = {k: [] for k in ("t", "x", "y", "r", "psi", "theta", "phi", "kappa",
-                                                          "kappa_z", "U_contact", "L")}
-        self.trace: dict[str, list] = {k: [] for k in ("t_laid", "x", "y", "a")}
+                                                          "kappa_z", "U_contact", "L", "laying")}
+        #: the laid thread in the belt frame; ``event`` is 1 for the points of a piece laid at
+        #: once by an event (its horizontal projection), 0 for the contact's track
+        self.trace: dict[str, list] = {k: [] for k in ("t_laid", "x", "y", "a", "event")}
         self.events: list[BeltEvent] = []
         self.snapshots: list = []
         self.crossings: list = []
@@ -415,6 +417,7 @@ class BeltSimulation:
         self.max_mass_error = 0.0
         self.max_power_error = 0.0
         self.max_penetration = 0.0
+        self.max_remap_error = 0.0
         self.best_return = np.inf
         self.periodic_at = None
         self.period = np.nan
@@ -567,7 +570,8 @@ class BeltSimulation:
         W = last[i["U"]] * self.thread.U0
         Lt = float(rates[i["L"]]) if rates is not None else 0.0
         return {"x": float(x), "y": float(y), "r": float(np.hypot(x, y)), "psi": psi, "theta": theta, "phi": phi,
-                "kappa": kappa, "kappa_z": float(dd[2]), "U_contact": float(W - Lt), "L": float(L)}
+                "kappa": kappa, "kappa_z": float(dd[2]), "U_contact": float(W - Lt), "L": float(L),
+                "laying": 1.0 if self.mode == "laying" else 0.0}
 
     # -- the time loop ----------------------------------------------------------------------------------
     def run(self, t_max: float, progress=None, checkpoint=None, checkpoint_every: float | None = None) -> BeltRun:
@@ -716,7 +720,12 @@ class BeltSimulation:
         vals = self._nodal(y)
         if key == "touch":
             _, s_cut, _ = self.lowest(vals)
-            self._cut(t_star, vals, s_cut, "touchdown")
+            L = vals[0, self.i["L"]]
+            # a touch within three roll windows of the contact is the heel rolling onto the
+            # belt (the thread there is nearly flat on it): laid as a roll, pressed and laying
+            # at once, rather than stuck and released again a few steps later, piece by piece
+            near = (1.0 - s_cut) * L < 3.0 * self.opt.roll_window * self.Rc
+            self._cut(t_star, vals, s_cut, "roll" if near else "touchdown")
         elif key == "rolling":
             L = vals[0, self.i["L"]]
             self._cut(t_star, vals, max(1.0 - self.opt.roll_window * self.Rc / L, 0.5), "roll")
@@ -755,16 +764,23 @@ class BeltSimulation:
             self.trace["x"].append(piece[k, i["x0"]] - self.belt_position(t))
             self.trace["y"].append(piece[k, i["x1"]])
             self.trace["a"].append(float(np.sqrt(A_piece[k] / np.pi)))
+            self.trace["event"].append(1.0)
         vol = float(L * P.integral(self.area(vals)[:, None], sigma_cut, 1.0)[0])
         new = P(vals, self.bvp.sigma * sigma_cut)
         new[:, i["L"]] = L * sigma_cut
-        new[:, i["Vl"]] = vals[0, i["Vl"]] + vol / self.Q
-        new[:, i["Ll"]] = vals[0, i["Ll"]] + L * (1.0 - sigma_cut)
         if kind == "roll":
             self._press(new)
         self._consistent_shape(new)
         V_after = self.hanging_volume(new)
-        self.events.append(BeltEvent(kind, t, L * sigma_cut, L, L * (1.0 - sigma_cut), vol, V_before - V_after))
+        L_after = float(new[0, i["L"]])
+        # likewise the laid length: hanging plus laid length is continuous across the event
+        new[:, i["Ll"]] = vals[0, i["Ll"]] + (L - L_after)
+        # the belt receives exactly what the hanging thread lost (volume conserved by
+        # construction); the piece's own integral differs from it by the remap error
+        # (interpolation onto the shorter thread, the press), which is reported
+        new[:, i["Vl"]] = vals[0, i["Vl"]] + (V_before - V_after) / self.Q
+        self.max_remap_error = max(self.max_remap_error, abs(vol - (V_before - V_after)) / max(abs(vol), 1e-300))
+        self.events.append(BeltEvent(kind, t, L_after, L, L - L_after, vol, V_before - V_after))
         self.bvp.set_nodal(new)
         # after a touchdown the new contact is a material point stuck on the belt until its
         # vertical curvature (positive at a touchdown) has relaxed to zero; after a roll the
@@ -838,6 +854,7 @@ class BeltSimulation:
         self.trace["x"].append(cs["x"] - self.belt_position(self.t))
         self.trace["y"].append(cs["y"])
         self.trace["a"].append(float(np.sqrt(self.Q / (np.pi * cs["U_contact"] if cs["U_contact"] > 0 else np.inf))))
+        self.trace["event"].append(0.0)
         # checks: volume, power, penetration
         hang = self.hanging_volume(vals)
         laid = (vals[0, i["Vl"]] - self.laid0) * self.Q
@@ -1058,6 +1075,7 @@ class BeltSimulation:
     # -- checkpoints ----------------------------------------------------------------------------------------
     #: scalar state of a run saved in a checkpoint besides the arrays (restored as floats)
     _CK_SCALARS = ("t", "t0", "hanging0", "laid0", "max_mass_error", "max_power_error", "max_penetration",
+                   "max_remap_error",
                    "best_return", "_next_snapshot", "section_value", "_section_set", "_next_section_check",
                    "_next_straight_check", "periodic_at_value", "period", "k_period", "return_distance_value",
                    "V")

@@ -171,6 +171,7 @@ def belt_summary(sim, run, ref: CoilReference) -> dict:
            "sticks": int(run.sticks), "mass_balance": float(run.mass_balance),
            "power_balance": float(run.power_balance), "max_penetration": float(run.max_penetration),
            "max_penetration_over_R_c": float(run.max_penetration) / ref.R_c,
+           "event_remap_error": float(sim.max_remap_error),
            "return_distance": float(run.return_distance), "periods_measured": sim.n_measured if period else 0,
            "measure_from": None if not np.isfinite(run.measure_from) else float(run.measure_from - sim.t0),
            "signature": run.signature, "decay_rate": getattr(sim, "decay_rate", None),
@@ -234,10 +235,11 @@ def write_belt_folder(out: Path, sim, run, ref: CoilReference, summary: dict, ck
     """contact.csv, trace.csv, snapshot.csv, radius_profile.csv, events.csv, thread.xdmf, checkpoint.npz."""
     out = Path(out)
     c = {k: np.asarray(v) for k, v in sim.contact.items()}
-    write_columns(out / "contact.csv", {"t": c["t"] - sim.t0, **{k: c[k] for k in
-                                        ("x", "y", "r", "psi", "theta", "phi", "kappa", "kappa_z", "U_contact", "L")}})
+    cols = ("x", "y", "r", "psi", "theta", "phi", "kappa", "kappa_z", "U_contact", "L", "laying")
+    write_columns(out / "contact.csv", {"t": c["t"] - sim.t0, **{k: c[k] for k in cols}})
     tr = {k: np.asarray(v) for k, v in sim.trace.items()}
-    write_columns(out / "trace.csv", {"t_laid": tr["t_laid"] - sim.t0, "x": tr["x"], "y": tr["y"], "a": tr["a"]})
+    write_columns(out / "trace.csv", {"t_laid": tr["t_laid"] - sim.t0, "x": tr["x"], "y": tr["y"], "a": tr["a"],
+                                      "event": tr["event"]})
     write_columns(out / "snapshot.csv", snapshot_table(sim, sim._nodal()))
     ev = sim.events
     write_columns(out / "events.csv", {"kind": np.array([e.kind for e in ev], dtype=object),

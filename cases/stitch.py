@@ -190,6 +190,8 @@ def _simulate(p, ctx, th, V, sc, pred: dict) -> dict:
            "width_si": 2 * s["amplitude_over_R_c"] * ref.R_c * sc.length,
            "V_over_U_c": s["V_over_U_c"], "agrees_with_prediction": s["pattern"] == pred.get("pattern"),
            "folder": "simulation", "wall_time_s": time.perf_counter() - t0}
+    # the prediction no longer rests on the geometrical model alone
+    pred["warnings"] = [w for w in pred.get("warnings", []) if "geometrical model alone" not in w]
     if not res["agrees_with_prediction"]:
         pred.setdefault("warnings", []).append(
             f"the belt simulation lays {s['pattern']!r} where the geometrical model predicts {pred.get('pattern')!r} "

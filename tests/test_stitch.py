@@ -339,3 +339,25 @@ def test_stitch_map_smoke(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["pattern_counts"]["no_coil"] == 12 and s["lowest_coil_H_si"] > 0.004
     assert any(w.startswith("nozzle too close") for w in s["warnings"])
+
+
+@pytest.mark.slow
+def test_simulate_confirms_the_prediction_with_the_belt_simulation(tmp_path):
+    """--simulate: the FE belt run at the README's setting lays the predicted pattern, of similar size.
+
+    The geometrical model and the rod are different models: the period and wavelength agree
+    to about 1 % here (measured 0.5633 s against 0.5688 s), the width to about 10 %
+    (4.18 mm against 4.63 mm); the tolerances are twice that.
+    """
+    p = run_case("stitch", "--nu", "1e-2", "--a0-si", "1.08e-3", "--Q-si", "8.5e-8", "--H-si", "0.0217",
+                 "--V-si", "0.028", "--simulate", "--no-inertia-check", "--no-multistart", "--no-plots",
+                 "--no-progress", out=tmp_path / "s", timeout=1200)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((tmp_path / "s" / "summary.json").read_text())
+    sim = s["simulation"]
+    assert sim["pattern"] == s["pattern"] == "alternating_loops" and sim["agrees_with_prediction"]
+    assert abs(sim["period_si"] / s["period_si"] - 1) < 0.02
+    assert abs(sim["wavelength_si"] / s["wavelength_si"] - 1) < 0.02
+    assert abs(sim["width_si"] / s["width_si"] - 1) < 0.2
+    assert not any("geometrical model alone" in w for w in s["warnings"])
+    assert (tmp_path / "s" / "simulation" / "contact.csv").is_file()

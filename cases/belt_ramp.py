@@ -27,36 +27,23 @@ import numpy as np
 
 from solver import registry
 from solver.params import ParameterError, Range, as_dict, param
-from solver.rod.parameters import LEN, SPEED, DiscParams, ThreadParams, check_dragged_params, disc_from, thread_from
+from solver.rod.parameters import BeltStepParams, BeltThreadParams, check_belt_params, disc_from, thread_from
 
 
 @dataclass(frozen=True)
-class BeltRampParams(ThreadParams, DiscParams):
+class BeltRampParams(BeltStepParams, BeltThreadParams):
     """Parameters of the belt ramp."""
 
-    H: float = param(1.0, "fall height (nozzle to belt)", LEN, range=Range(0.2, 2.0, False, False))
-    a0: float = param(0.05, "nozzle radius", LEN, range=Range(0, 1, True, False))
-    U0: float = param(0.05, "exit speed at the nozzle", SPEED, range=Range(0, 10, True, False))
-    cells: int = param(40, "number of cells on the arc length", range=Range(4, 1e5, False, False))
     v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     dv: float = param(0.1, "belt-speed step, in U_c", range=Range(0, 1, True, False))
     down: bool = param(True, "also ramp back down")
-    wait_periods: float = param(25.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
-    ramp_periods: float = param(1.0, "change of belt speed between steps, in coiling periods",
-                                range=Range(0, 100, False, False))
-    perturbation: float = param(1e-3, "kick at each speed, in R_c", range=Range(0, 0.1, False, False))
-    tol: float = param(1e-5, "relative local error tolerance of the time steps", range=Range(1e-10, 1e-2, False, False))
-    order: int = param(3, "BDF order", range=Range(1, 5, False, False))
-    measure_periods: int = param(2, "periods recorded once periodic, at each speed", range=Range(1, 100, False, False))
     plots: bool = param(True, "write the PNG pictures")
 
 
 def check(p: BeltRampParams) -> None:
     """Cross-field rules: a whole number of steps, glued contact, no inertia."""
-    check_dragged_params(p)
-    if p.inertia:
-        raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
+    check_belt_params(p)
     if not p.v_max > p.v_min:
         raise ParameterError(f"--v-max must exceed --v-min, got {p.v_max} and {p.v_min}")
     from solver.rod.belt_sweep import schedule

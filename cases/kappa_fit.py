@@ -45,20 +45,17 @@ import numpy as np
 from postprocess import plot_folder
 from solver import registry
 from solver.params import ParameterError, Range, as_dict, param
-from solver.rod.parameters import LEN, SPEED, DiscParams, ThreadParams, check_dragged_params
+from solver.rod.parameters import LEN, BeltThreadParams, check_belt_params
 
 #: the file gm_check and gm_orbit --kappa-table read
 TABLE_FILE = "kappa_table.csv"
 
 
 @dataclass(frozen=True)
-class KappaFitParams(ThreadParams, DiscParams):
+class KappaFitParams(BeltThreadParams):
     """Parameters of ``kappa_fit``."""
 
-    H: float = param(0.6, "fall height (nozzle to belt)", LEN, range=Range(0.2, 2.0, False, False))
-    a0: float = param(0.05, "nozzle radius", LEN, range=Range(0, 1, True, False))
-    U0: float = param(0.05, "exit speed at the nozzle", SPEED, range=Range(0, 10, True, False))
-    cells: int = param(40, "number of cells on the arc length", range=Range(4, 1e5, False, False))
+    H: float = param(0.6, "fall height (the seed fits at 0.6)", LEN, range=Range(0.2, 2.0, False, False))
     runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...), instead of "
                              "simulating", optional=True)
     v_list: str = param("0.1,0.2,0.3", "belt speeds V/U_c of the simulated translated-coiling runs, "
@@ -110,9 +107,7 @@ def check(p: KappaFitParams) -> None:
     """--runs: readable belt runs and no simulation flag; otherwise the simulations' rules."""
     from solver.params import given
     if p.runs is None:
-        check_dragged_params(p)
-        if p.inertia:
-            raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
+        check_belt_params(p)
         speeds(p)
         return
     clash = [k for k in SIMULATION_FIELDS if k in given(p)]

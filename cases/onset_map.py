@@ -37,9 +37,17 @@ import numpy as np
 from postprocess import plot_folder
 from solver import parallel, registry
 from solver.errors import SolveError
-from solver.params import ParameterError, Range, as_dict, given, param
+from solver.params import Range, as_dict, param
 from solver.results import write_csv, write_json
-from solver.rod.parameters import H_RANGE, LEN, DiscParams, OnsetSearchParams, ThreadParams, check_onset_params
+from solver.rod.parameters import (
+    H_RANGE,
+    LEN,
+    DiscParams,
+    OnsetSearchParams,
+    ThreadParams,
+    check_height_sweep,
+    check_onset_params,
+)
 
 log = logging.getLogger(__name__)
 
@@ -65,12 +73,7 @@ class OnsetMapParams(OnsetSearchParams, ThreadParams, DiscParams):
 
 def _check(p: OnsetMapParams) -> None:
     check_onset_params(p)
-    if p.points > 1 and not p.H_max > p.H_min:
-        raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
-    ranks = parallel.world()[2]
-    if ranks > 1 and "workers" in given(p):
-        raise ParameterError(f"--workers and mpirun are alternatives: under mpirun each of the {ranks} ranks "
-                             "is one worker")
+    check_height_sweep(p, p.points)
 
 
 def cost(p: OnsetMapParams) -> float:

@@ -30,8 +30,15 @@ import numpy as np
 
 from solver import parallel, registry
 from solver.errors import SolveError
-from solver.params import ParameterError, Range, as_dict, given, param
-from solver.rod.parameters import H_RANGE, LEN, SPEED, DiscParams, ThreadParams, check_dragged_params
+from solver.params import ParameterError, Range, as_dict, param
+from solver.rod.parameters import (
+    H_RANGE,
+    LEN,
+    BeltStepParams,
+    BeltThreadParams,
+    check_belt_params,
+    check_height_sweep,
+)
 
 log = logging.getLogger(__name__)
 
@@ -40,28 +47,18 @@ COLUMNS = ["H", "U_c", "Omega_c", "R_c", "V", "V_over_U_c", "pattern", "frequenc
 
 
 @dataclass(frozen=True)
-class PhaseDiagramParams(ThreadParams, DiscParams):
+class PhaseDiagramParams(BeltStepParams, BeltThreadParams):
     """Parameters of the phase diagram (no --H: the heights are swept)."""
 
     unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
     unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
 
-    a0: float = param(0.05, "nozzle radius", LEN, range=Range(0, 1, True, False))
-    U0: float = param(0.05, "exit speed at the nozzle", SPEED, range=Range(0, 10, True, False))
-    cells: int = param(40, "number of cells on the arc length", range=Range(4, 1e5, False, False))
     H_min: float = param(0.5, "first fall height", LEN, range=H_RANGE)
     H_max: float = param(1.4, "last fall height", LEN, range=H_RANGE)
     H_points: int = param(10, "number of heights", range=Range(1, 1000, False, False))
     v_min: float = param(0.075, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     v_points: int = param(16, "number of belt speeds at each height", range=Range(2, 1000, False, False))
-    wait_periods: float = param(25.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
-    ramp_periods: float = param(1.0, "change of belt speed between speeds, in coiling periods",
-                                range=Range(0, 100, False, False))
-    perturbation: float = param(1e-3, "kick at each speed, in R_c", range=Range(0, 0.1, False, False))
-    tol: float = param(1e-5, "relative local error tolerance of the time steps", range=Range(1e-10, 1e-2, False, False))
-    order: int = param(3, "BDF order", range=Range(1, 5, False, False))
-    measure_periods: int = param(2, "periods recorded once periodic", range=Range(1, 100, False, False))
     workers: int = param(1, "local worker processes (not with mpirun, which gives one worker per rank)",
                          range=Range(1, 1024, False, False))
     plots: bool = param(True, "write the PNG pictures")
@@ -69,17 +66,10 @@ class PhaseDiagramParams(ThreadParams, DiscParams):
 
 def check(p: PhaseDiagramParams) -> None:
     """Cross-field rules: ordered ranges, glued contact, no inertia, workers or mpirun."""
-    check_dragged_params(p)
-    if p.inertia:
-        raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
-    if p.H_points > 1 and not p.H_max > p.H_min:
-        raise ParameterError(f"--H-max must be greater than --H-min, got {p.H_min} and {p.H_max}")
+    check_belt_params(p)
+    check_height_sweep(p, p.H_points)
     if not p.v_max > p.v_min:
         raise ParameterError(f"--v-max must exceed --v-min, got {p.v_max} and {p.v_min}")
-    ranks = parallel.world()[2]
-    if ranks > 1 and "workers" in given(p):
-        raise ParameterError(f"--workers and mpirun are alternatives: under mpirun each of the {ranks} ranks "
-                             "is one worker")
 
 
 def cost(p: PhaseDiagramParams) -> float:

@@ -125,3 +125,20 @@ petsc = types.SimpleNamespace(
     create_vector=_owning(_petsc.create_vector), create_matrix=_owning(_petsc.create_matrix),
     assemble_vector=_owning(_petsc.assemble_vector), assemble_matrix=_owning(_petsc.assemble_matrix),
     apply_lifting=_lifting, set_bc=_bc)
+
+
+def assemble_residual(b, F, J, bcs, x) -> None:
+    """Assemble the Newton residual ``F`` into ``b`` at ``x`` with the Dirichlet rows of ``bcs``.
+
+    The lifted form of nonlinear problems: b = F(x) - J (x - g) on the constrained rows'
+    columns, then the constrained rows set to x - g (scaled by -1), so that Newton's update
+    moves x onto g. ``J`` is the Jacobian form (for the lifting).
+    """
+    from petsc4py import PETSc
+
+    with b.localForm() as bl:
+        bl.set(0.0)
+    petsc.assemble_vector(b, F)
+    petsc.apply_lifting(b, [J], bcs=[bcs], x0=[x], alpha=-1.0)
+    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+    petsc.set_bc(b, bcs, x, -1.0)

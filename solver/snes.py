@@ -145,15 +145,10 @@ class SNESSolver:
         self.snes.setMonitor(lambda snes, it, norm: self._history.append(float(norm)))
 
     def _residual(self, snes, x, b):
-        fp = self._fp
+        from solver.fem_compat import assemble_residual
         x.copy(petsc_vec(self.u))
         petsc_vec(self.u).ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
-        with b.localForm() as bl:
-            bl.set(0.0)
-        fp.assemble_vector(b, self.F)
-        fp.apply_lifting(b, [self.J], bcs=[self.bcs], x0=[x], alpha=-1.0)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        fp.set_bc(b, self.bcs, x, -1.0)
+        assemble_residual(b, self.F, self.J, self.bcs, x)
 
     def _jacobian(self, snes, x, A, P):
         self.A.zeroEntries()

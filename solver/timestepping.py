@@ -186,19 +186,14 @@ class TSIntegrator:
 
     # -- callbacks ---------------------------------------------------------------------------
     def _ifunction(self, ts, t, x, xdot, F):
+        from solver.fem_compat import assemble_residual
         t0 = time.perf_counter()
-        fp = self._fp
         if self.at_time is not None:
             self.at_time(t)
         x.copy(petsc_vec(self.u))
         xdot.copy(petsc_vec(self.ut))
         self._last = (x, xdot)
-        with F.localForm() as fl:
-            fl.set(0.0)
-        fp.assemble_vector(F, self.F_form)
-        fp.apply_lifting(F, [self.J_form], bcs=[self.bcs], x0=[x], alpha=-1.0)
-        F.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        fp.set_bc(F, self.bcs, x, -1.0)
+        assemble_residual(F, self.F_form, self.J_form, self.bcs, x)
         self.stats.residuals += 1
         self.stats.t_residual += time.perf_counter() - t0
 

@@ -73,16 +73,9 @@ def _poisson(g0=0.3):
 
 
 def _residual(u, F, J, bcs):
-    """SNES-style residual: lifting and Dirichlet rows with alpha = -1 (rows hold x - g)."""
-    p = fc.petsc
-    x = fc.petsc_vec(u)
-    b = p.create_vector(F)
-    with b.localForm() as bl:
-        bl.set(0.0)
-    p.assemble_vector(b, F)
-    p.apply_lifting(b, [J], bcs=[bcs], x0=[x], alpha=-1.0)
-    b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-    p.set_bc(b, bcs, x, -1.0)
+    """SNES-style residual (:func:`fem_compat.assemble_residual`): rows of bcs hold x - g."""
+    b = fc.petsc.create_vector(F)
+    fc.assemble_residual(b, F, J, bcs, fc.petsc_vec(u))
     return b
 
 

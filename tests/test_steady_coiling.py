@@ -223,6 +223,7 @@ def test_inertial_coil_does_not_depend_on_the_mesh_and_lies_on_the_uc_curve_bran
     assert res[40].U_c == pytest.approx(U_branch, rel=2e-3)        # linear interpolation error
 
 
+@pytest.mark.slow
 def test_contact_comparison_is_on_one_coil_and_finds_the_moment_free_state_at_H_03():
     """At H = 0.3 the moment-free coil is not reached from the crude guess; continued from the
     glued coil in the contact blend it is, and it agrees with the independent solve_bvp

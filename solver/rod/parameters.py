@@ -90,6 +90,47 @@ class OnsetSearchParams:
     tol: float = param(1e-8, "relative tolerance on V_c", range=Range(0, 1e-2, True, False))
 
 
+@dataclass(frozen=True)
+class BeltThreadParams(ThreadParams, DiscParams):
+    """The thread and mesh of the time-dependent belt cases: by default the seed's H = 1, a0 = U0 = 0.05."""
+
+    H: float = param(1.0, "fall height (nozzle to belt)", LEN, range=Range(0.2, 2.0, False, False))
+    a0: float = param(0.05, "nozzle radius", LEN, range=Range(0, 1, True, False))
+    U0: float = param(0.05, "exit speed at the nozzle", SPEED, range=Range(0, 10, True, False))
+    cells: int = param(40, "number of cells on the arc length", range=Range(4, 1e5, False, False))
+
+
+@dataclass(frozen=True)
+class BeltStepParams:
+    """Time stepping of belt runs at a sequence of belt speeds (ramps), and what is measured at each."""
+
+    wait_periods: float = param(25.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
+    ramp_periods: float = param(1.0, "change of belt speed between speeds, in coiling periods",
+                                range=Range(0, 100, False, False))
+    perturbation: float = param(1e-3, "kick at each speed, in R_c", range=Range(0, 0.1, False, False))
+    tol: float = param(1e-5, "relative local error tolerance of the time steps", range=Range(1e-10, 1e-2, False, False))
+    order: int = param(3, "BDF order", range=Range(1, 5, False, False))
+    measure_periods: int = param(2, "periods recorded once periodic, at each speed", range=Range(1, 100, False, False))
+
+
+def check_belt_params(p) -> None:
+    """Cross-field rules of the time-dependent belt cases: the dragged-thread rules, no inertia."""
+    check_dragged_params(p)
+    if p.inertia:
+        raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
+
+
+def check_height_sweep(p, n_heights: int) -> None:
+    """Cross-field rules of a sweep over --H-min..--H-max in parallel: ordered ends, --workers or mpirun."""
+    if n_heights > 1 and not p.H_max > p.H_min:
+        raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
+    from solver import parallel
+    ranks = parallel.world()[2]
+    if ranks > 1 and "workers" in P.given(p):
+        raise ParameterError(f"--workers and mpirun are alternatives: under mpirun each of the {ranks} ranks "
+                             "is one worker")
+
+
 def _si_fields(p) -> tuple[str, ...]:
     """The SI thread fields that the case of ``p`` uses."""
     skip = set(P.unused(type(p)))

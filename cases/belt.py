@@ -168,6 +168,7 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
         bar.close()
     wall = time.perf_counter() - t0
     extra = dict(start="restart" if start == "state" else start, restart_from=p.restart,
+                 resumed_from_t=None if resume is None else float(resume["t"]),
                  total_wall_time_s=wall + ref.wall_time_s,
                  section="y through its running mean, upward; (x, theta) returns within return_tol times "
                          "min(1, lateral range / R_c), twice in a row, smallest period")

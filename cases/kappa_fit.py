@@ -17,7 +17,9 @@ seed's Fig. 3, and a tabulated law.
 
 Without ``--runs`` the case runs the belt simulations itself: translated coiling of the
 thread ``--H``, ``--a0``, ``--U0`` (default the seed's H = 0.6) at the belt speeds
-``--v-list`` (V/U_c, default 0.1, 0.2, 0.3), each from the steady coil as ``belt`` does,
+``--v-list`` (V/U_c, default 0.05, 0.1, 0.15, 0.2; at H = 0.6 the run at 0.3 touches down
+after the start-up and then chatters between rolls and unsticks, see docs/belt.md), each from
+the steady coil as ``belt`` does,
 measured on ``--measure-periods`` periods; their folders are kept under ``runs/`` of the
 results folder. A run that does not settle onto translated coiling is left out of the fit
 (with a warning naming its pattern).
@@ -58,7 +60,7 @@ class KappaFitParams(BeltThreadParams):
     H: float = param(0.6, "fall height (the seed fits at 0.6)", LEN, range=Range(0.2, 2.0, False, False))
     runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...), instead of "
                              "simulating", optional=True)
-    v_list: str = param("0.1,0.2,0.3", "belt speeds V/U_c of the simulated translated-coiling runs, "
+    v_list: str = param("0.05,0.1,0.15,0.2", "belt speeds V/U_c of the simulated translated-coiling runs, "
                         "comma-separated, each in (0, 0.4]")
     periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
     measure_periods: int = param(6, "periods of each run the fit uses", range=Range(1, 100, False, False))
@@ -137,9 +139,15 @@ def simulate(p: KappaFitParams, ctx: registry.RunContext) -> tuple[list[Path], l
     vs = speeds(p)
     bar = tqdm(total=len(vs), disable=not ctx.progress, desc="kappa_fit runs", unit="run")
     for v in vs:
-        sim, run = belt_io.run_belt(ref, v * ref.U_c, options=BeltOptions(tol=p.tol, measure_periods=p.measure_periods,
-                                                                          order=3),
-                                    t_max=p.periods * ref.T_c, petsc_options=ctx.petsc_options)
+        try:
+            sim, run = belt_io.run_belt(ref, v * ref.U_c, options=BeltOptions(tol=p.tol, order=3,
+                                                                              measure_periods=p.measure_periods),
+                                        t_max=p.periods * ref.T_c, petsc_options=ctx.petsc_options)
+        except SolveError as e:
+            # one run that cannot go on is left out of the fit (said so), the others still fit
+            warnings.append(f"V/U_c = {v:g}: the belt run stopped ({e}): left out of the fit")
+            bar.update(1)
+            continue
         folder = ctx.out / "runs" / f"v{v:.4f}"
         params = {**as_dict(p), **record, "V": v * ref.U_c, "V_over_Uc": v}
         belt_io.write_case_folder(folder, sim, run, ref, params, {"case": "belt", "params": params}, draw=False)

@@ -269,12 +269,32 @@ def _run_pool(fn, items, pending, nw, resume_dir, catch, bar) -> list[Outcome]:
             new.append(o)
             bar.update(1)
         pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
-    finally:
         pool.join()
+    except BaseException:
+        _stop_pool(pool)
+        raise
     return new
+
+
+def _stop_pool(pool, wait_s: float = 10.0) -> None:
+    """Stop a pool on an interrupt: kill its workers outright, then terminate it, waiting at most ``wait_s``.
+
+    ``Pool.terminate`` (and a ``join`` after it) can wait for ever for a worker that was
+    interrupted while it held the pool's result queue (measured: SIGTERM during
+    ``phase_diagram --workers 2`` left the parent blocked in a futex, its workers gone).
+    Killing the workers first frees the queue; the terminate runs in a daemon thread so that
+    the interrupt is never lost to a hung clean-up.
+    """
+    import threading
+
+    for proc in list(getattr(pool, "_pool", None) or []):
+        try:
+            proc.kill()
+        except (OSError, AttributeError, ValueError):
+            pass
+    t = threading.Thread(target=pool.terminate, daemon=True)
+    t.start()
+    t.join(wait_s)
 
 
 def _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done) -> list[Outcome]:

@@ -721,16 +721,39 @@ class BeltSimulation:
         if key == "touch":
             _, s_cut, _ = self.lowest(vals)
             L = vals[0, self.i["L"]]
-            # a touch within three roll windows of the contact is the heel rolling onto the
-            # belt (the thread there is nearly flat on it): laid as a roll, pressed and laying
-            # at once, rather than stuck and released again a few steps later, piece by piece
-            near = (1.0 - s_cut) * L < 3.0 * self.opt.roll_window * self.Rc
+            w = self._roll_piece(t_star, commit=False)
+            # a touch within three roll pieces of the contact is the heel rolling onto the
+            # belt (the thread there is nearly flat on it): laid as a roll, at least one
+            # piece, pressed and laying at once, rather than stuck and released again a few
+            # steps later
+            near = (1.0 - s_cut) * L < 3.0 * w
+            if near:
+                self._roll_piece(t_star)
+                s_cut = max(min(s_cut, 1.0 - w / L), 0.5)
             self._cut(t_star, vals, s_cut, "roll" if near else "touchdown")
         elif key == "rolling":
             L = vals[0, self.i["L"]]
-            self._cut(t_star, vals, max(1.0 - self.opt.roll_window * self.Rc / L, 0.5), "roll")
+            w = self._roll_piece(t_star)
+            self._cut(t_star, vals, max(1.0 - w / L, 0.5), "roll")
         else:
             self._switch(t_star, vals, "stuck" if key == "laying" else "laying")
+
+    def _roll_piece(self, t: float, commit: bool = True) -> float:
+        """The length a roll at time t lays: ``roll_window`` R_c, doubled (to 4 times) while rolls follow fast.
+
+        Each roll within 0.02 T_c of the previous one doubles it (measured: up to 16 times
+        made a flattened heel at H = 1 lay 0.8 R_c at once, and the next touchdown failed).
+
+        A heel lying nearly flat on the belt rolls on in a rapid sequence of small rolls (the
+        point contact of the model stands for a contact line that runs along the heel);
+        laying longer pieces while the sequence lasts keeps the number of events, and of
+        restarts, bounded. The length goes back to ``roll_window`` after a pause.
+        """
+        last, scale = getattr(self, "_last_roll", (-np.inf, 1.0))
+        scale = min(2.0 * scale, 4.0) if t - last < 0.02 * self.Tc else 1.0
+        if commit:
+            self._last_roll = (t, scale)
+        return self.opt.roll_window * self.Rc * scale
 
     def _switch(self, t: float, vals, mode: str, record: bool = True) -> None:
         """Change the contact mode at t (no cut) and restart TS from the state there."""
@@ -1075,7 +1098,7 @@ class BeltSimulation:
     # -- checkpoints ----------------------------------------------------------------------------------------
     #: scalar state of a run saved in a checkpoint besides the arrays (restored as floats)
     _CK_SCALARS = ("t", "t0", "hanging0", "laid0", "max_mass_error", "max_power_error", "max_penetration",
-                   "max_remap_error",
+                   "max_remap_error", "last_roll_t", "roll_scale",
                    "best_return", "_next_snapshot", "section_value", "_section_set", "_next_section_check",
                    "_next_straight_check", "periodic_at_value", "period", "k_period", "return_distance_value",
                    "V")
@@ -1089,6 +1112,7 @@ class BeltSimulation:
         self.section_value = np.nan if self.section is None else float(self.section)
         self.periodic_at_value = np.nan if self.periodic_at is None else float(self.periodic_at)
         self.return_distance_value = float(getattr(self, "return_distance", np.nan))
+        self.last_roll_t, self.roll_scale = getattr(self, "_last_roll", (-1e300, 1.0))
         ck = {k: float(getattr(self, k)) for k in self._CK_SCALARS}
         ck.update(y=self.integ.y.getArray().copy(), dt=self.integ.dt, mode=np.array(self.mode),
                   hold_stuck=float(self._hold_stuck), ramp=np.array(self.ramp, dtype=float),
@@ -1115,6 +1139,7 @@ class BeltSimulation:
         for k in self._CK_SCALARS:
             setattr(self, k, float(ck[k]))
         self.k_period = int(self.k_period)
+        self._last_roll = (self.last_roll_t, self.roll_scale)
         self.section = None if np.isnan(self.section_value) else self.section_value
         self.periodic_at = None if np.isnan(self.periodic_at_value) else self.periodic_at_value
         if np.isnan(self.return_distance_value):

@@ -8,7 +8,9 @@ from that final state. ``belt_ramp`` (up and down at one H) and ``phase_diagram`
 each H) are made of these.
 
 A step whose run cannot go on (a :class:`~solver.errors.SolveError`) is recorded as
-``failed`` with the reason, and the next speed starts again from the last good state.
+``failed`` with the reason, and the next speed starts again from the last good state. A
+step is also capped at 300 time steps per coiling period waited (then ``not_periodic``,
+"stopped after N steps"): a heel chattering on the belt must not hold the sweep.
 """
 from __future__ import annotations
 
@@ -102,7 +104,13 @@ def run_ramp(ref: belt_io.CoilReference, steps: list[tuple[str, float]], *, opti
         The ramp state: one row per step (:data:`ROW_KEYS`), the time-averaged a(z) of
         each periodic step, the final state.
     """
+    import dataclasses
+
     st = done or RampState()
+    # at most 300 steps per coiling period waited on average (a pattern takes 55 to 80 at
+    # tol 1e-5): a heel chattering on the belt (rolls every few steps) ends as not_periodic
+    # rather than holding the whole sweep
+    options = dataclasses.replace(options, max_steps=min(options.max_steps, int(300 * wait_periods)))
     for j, (direction, v) in enumerate(steps):
         if j < len(st.rows):
             continue

@@ -133,7 +133,8 @@ def _gm_sweep(steps, down: bool) -> dict:
     up = sweep(vu, None)
     out = {"up": intervals(up), "down": []}
     if down:
-        vd = [v for d, v in steps if d == "down"]
+        # from the top speed down, as gm_sweep (and the rod's down intervals) do
+        vd = [vu[-1]] + [v for d, v in steps if d == "down"]
         dn = sweep(vd, None, up[-1].orbit.u0 if up[-1].orbit is not None else None)
         out["down"] = intervals(dn[::-1])
     return out

@@ -36,8 +36,9 @@ def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[t
     n = int(round((v_max - v_min) / dv))
     if n < 1 or abs(v_min + n * dv - v_max) > 1e-9 * max(1.0, v_max):
         raise ValueError(f"the range {v_min}..{v_max} is not a whole number of steps {dv}")
-    up = [("up", float(v_min + k * dv)) for k in range(n + 1)]
-    dn = [("down", float(v_min + k * dv)) for k in range(n - 1, -1, -1)] if down else []
+    # rounded to 12 digits: 0.1 * 3 is 0.3, as the user wrote it
+    up = [("up", round(v_min + k * dv, 12)) for k in range(n + 1)]
+    dn = [("down", round(v_min + k * dv, 12)) for k in range(n - 1, -1, -1)] if down else []
     return up + dn
 
 
@@ -161,7 +162,13 @@ def intervals(rows: list[dict], direction: str) -> list:
         pattern: str
 
     recs = [_R(r["V_over_U_c"], r["pattern"]) for r in rows if r["direction"] == direction]
-    return gm_intervals(recs if direction == "up" else recs[::-1])
+    if direction == "down":
+        # the down sweep starts at the top speed, as gm_sweep's does: the last up row is its first
+        ups = [r for r in rows if r["direction"] == "up"]
+        if ups and recs:
+            recs = [_R(ups[-1]["V_over_U_c"], ups[-1]["pattern"]), *recs]
+        recs = recs[::-1]
+    return gm_intervals(recs)
 
 
 def radius_collapse(profiles: list[dict], a0: float) -> dict:

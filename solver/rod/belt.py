@@ -373,6 +373,10 @@ class BeltSimulation:
         self.ramp = (0.0, 0.0, self.V)  # (start, duration, speed before) of the belt's ramp
         self.integ = TSIntegrator(self.qs.F, b.u, self.rod.ut, b.bcs, rtol=self.opt.tol, atol=atol,
                                   order=self.opt.order, dt0=1e-3 * self.Tc, newton_atol=1e-3 * self.opt.tol,
+                                  # steps of at most T_c/10: the error estimate sees only the shape,
+                                  # and a nearly steady thread would otherwise step over a touchdown
+                                  # or a whole coiling period (no section crossings, no samples)
+                                  dt_max=0.1 * self.Tc,
                                   petsc_options=petsc_options, at_time=self._at_time)
         # the dofs of the contact node (sigma = 1), for cheap access to the dense output
         order = np.argsort(b.V.tabulate_dof_coordinates()[:, 0], kind="stable")
@@ -1020,7 +1024,10 @@ class BeltSimulation:
                 k = bisect.bisect_left(c["t"], self.t - self.Tc)
                 xs, ys = c["x"][k:], c["y"][k:]
                 lat = max(max(xs) - min(xs), max(ys) - min(ys)) / self.Rc
-                if lat < opt.straight_tol and (not self.crossings or self.crossings[-1][0] < self.t - 2 * self.Tc):
+                # crossings of an orbit far smaller than the tolerance are noise around the line
+                live = [x for x in self.crossings if x[0] > self.t - 2 * self.Tc
+                        and x[3] > 10 * opt.straight_tol * self.Rc]
+                if len(xs) >= 10 and lat < opt.straight_tol and not live:
                     self.period = np.nan
                     self.return_distance = lat
                     return "straight", f"the contact stopped moving (lateral range {lat:.1e} R_c over a coiling period)"

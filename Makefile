@@ -64,8 +64,11 @@ demo: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
+# PYTEST_ARGS: what pytest runs (default: the whole suite), e.g.
+#   make test PYTEST_ARGS='tests/test_parallel.py -k mpirun'
+PYTEST_ARGS ?= tests
 test: setup lint
-	$(HEADLESS) $(PY) -m pytest -q tests
+	$(HEADLESS) $(PY) -m pytest -q $(PYTEST_ARGS)
 
 test-fast: setup
 	$(HEADLESS) $(PY) -m pytest -q -m "not slow" tests

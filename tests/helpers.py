@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +24,25 @@ def case_command(*args) -> list[str]:
     return [sys.executable, "-m", "solver.case", *map(str, args)]
 
 
+def child_preexec(then=None):
+    """A ``preexec_fn`` for a case's subprocess: SIGINT back to its default action, then ``then()``.
+
+    A shell without job control starts background commands with SIGINT ignored (``make test &``
+    in a script, the CI's root suites), and an ignored signal stays ignored across exec;
+    Python then installs no KeyboardInterrupt handler, and a child would not see the SIGINT
+    a test sends it (it ran to completion, exit 0). The tests model a run in the foreground
+    of a terminal, where Ctrl-C reaches it, whatever the test run itself inherited.
+
+    Args:
+        then: another ``preexec_fn`` to call afterwards (e.g. dropping privileges), or None.
+    """
+    def preexec():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        if then is not None:
+            then()
+    return preexec
+
+
 def run_case(*args, out=None, timeout: float = 900, prefix=(), cwd=ROOT, **kw) -> subprocess.CompletedProcess:
     """Run ``python -m solver.case ARGS [--out OUT]`` and capture its output (text).
 
@@ -32,10 +52,11 @@ def run_case(*args, out=None, timeout: float = 900, prefix=(), cwd=ROOT, **kw) -
         timeout: seconds before the run is killed (and the test fails).
         prefix: a launcher, e.g. the result of :func:`mpirun`.
         cwd: the working folder.
-        kw: passed to :func:`subprocess.run` (e.g. ``preexec_fn``).
+        kw: passed to :func:`subprocess.run`; a ``preexec_fn`` runs after :func:`child_preexec`'s.
     """
     cmd = [*prefix, *case_command(*args, *(("--out", out) if out is not None else ()))]
-    return subprocess.run(cmd, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout, **kw)
+    return subprocess.run(cmd, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout,
+                          preexec_fn=child_preexec(kw.pop("preexec_fn", None)), **kw)
 
 
 def mpirun(n: int) -> list[str] | None:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import child_preexec
 
 from solver.errors import SolveError
 from solver.gm import continuation as C
@@ -162,7 +163,8 @@ def test_sigint_during_gm_sweep_exits_130_without_results(tmp_path):
         out = tmp_path / f"sweep{i}"
         p = subprocess.Popen([sys.executable, "-m", "solver.case", "gm_sweep", "--points", "401",
                               "--no-plots", "--no-progress", "--out", str(out)], cwd=ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=child_preexec())
         # the resume file is written when the sweep starts computing
         _wait_for(tmp_path / f".sweep{i}.resume" / "sweep_state.jsonl", p)
         time.sleep(delay)

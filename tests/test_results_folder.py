@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ENV, ROOT, case_command, error_lines, run_case
+from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
 
 from solver.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
 
@@ -226,7 +226,7 @@ def test_cli_unwritable_folder_is_one_line(tmp_path):
 
 def _popen(args, out, cwd):
     return subprocess.Popen(case_command(*args, "--out", out), cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=child_preexec())
 
 
 def _wait_for(cond, timeout=120.0, what="condition"):

@@ -194,33 +194,74 @@ def test_cli_overwrite_replaces_a_foreign_folder(tmp_path):
     assert _leftovers(tmp_path) == []
 
 
-def _nobody():
-    """preexec_fn dropping root to nobody (root ignores permissions), or None."""
-    if os.geteuid() != 0:
-        return None
+_NOBODY = {"user": 65534, "group": 65534, "extra_groups": []}
+
+
+def _nobody_runs_the_cli() -> bool:
+    """Whether user nobody can start this interpreter and import the CLI from this checkout.
+
+    Not in a root whose checkout and venv are under /root (mode 0700): there the exec of
+    the venv's python fails with PermissionError.
+    """
+    try:
+        p = subprocess.run([sys.executable, "-c", "import solver.case"], cwd="/", env=ENV,
+                           capture_output=True, timeout=120, **_NOBODY)
+    except PermissionError:
+        return False
+    return p.returncode == 0
+
+
+def _without_dac_override():
+    """A preexec_fn: root without the capabilities that override file permissions.
+
+    CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH leave the bounding set, so the exec'd process
+    (still uid 0, the owner of the checkout under /root) gets the kernel's own EACCES on a
+    folder of mode 0555, as any user would.
+    """
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_capbset_drop, cap_dac_override, cap_dac_read_search = 24, 1, 2
 
     def drop():
-        os.setgid(65534)
-        os.setuid(65534)
+        for cap in (cap_dac_override, cap_dac_read_search):
+            if libc.prctl(pr_capbset_drop, cap, 0, 0, 0) != 0:
+                raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
     return drop
 
 
 def test_cli_unwritable_folder_is_one_line(tmp_path):
+    # a folder this run may not write into, really (the kernel's EACCES, nothing patched):
+    # as a user, a folder of mode 0555; as root, who ignores permissions, the run is made
+    # user nobody when nobody can run the CLI from this checkout, else it is root without
+    # the capabilities that override permissions (the CI roots: the checkout is in /root)
+    import shutil
     import tempfile
+    how, kw = "as this user", {}
+    if os.geteuid() == 0:
+        if _nobody_runs_the_cli():
+            how, kw = "as nobody", _NOBODY
+        else:
+            how, kw = "as root without CAP_DAC_OVERRIDE", {"preexec_fn": _without_dac_override()}
     base = Path(tempfile.mkdtemp(prefix="threads-ro-"))
+    ro = base / "ro"
     try:
         base.chmod(0o755)
-        ro = base / "ro"
         ro.mkdir()
         ro.chmod(0o555)
-        p = run_case("steady_coiling", out=ro / "res", timeout=120, preexec_fn=_nobody())
-        assert p.returncode == 2, p.stderr
+        try:
+            p = run_case("steady_coiling", out=ro / "res", timeout=120, **kw)
+        except subprocess.TimeoutExpired:
+            raise
+        except subprocess.SubprocessError as e:      # prctl refused (no CAP_SETPCAP)
+            pytest.skip(f"cannot make a folder unwritable for root here: {e}")
+        assert p.returncode == 2, (how, p.stderr)
         lines = error_lines(p.stderr)
-        assert len(lines) == 1 and "cannot write there" in lines[0] and "Traceback" not in p.stderr
-        assert list(ro.iterdir()) == []
+        assert len(lines) == 1 and "cannot write there (Permission denied)" in lines[0], (how, p.stderr)
+        assert "Traceback" not in p.stderr, (how, p.stderr)
+        assert list(ro.iterdir()) == [], how
     finally:
-        ro.chmod(0o755)
-        import shutil
+        if ro.exists():
+            ro.chmod(0o755)
         shutil.rmtree(base)
 
 

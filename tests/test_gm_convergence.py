@@ -155,10 +155,7 @@ def _wait_for(path: Path, proc, timeout=60.0):
         time.sleep(0.005)
 
 
-@pytest.mark.slow
-def test_sigint_during_gm_sweep_exits_130_without_results(tmp_path):
-    # SIGINT used to land in numba's boxing of a kernel result now and then (2 of 5 tries):
-    # SystemError and a traceback. Now it is deferred to the next safe point.
+def _signal_during_gm_sweep(tmp_path, sig, rc, said):
     for i, delay in enumerate((0.0, 0.05, 0.2, 0.5, 1.0, 1.6)):
         out = tmp_path / f"sweep{i}"
         p = subprocess.Popen([sys.executable, "-m", "solver.case", "gm_sweep", "--points", "401",
@@ -168,11 +165,67 @@ def test_sigint_during_gm_sweep_exits_130_without_results(tmp_path):
         # the resume file is written when the sweep starts computing
         _wait_for(tmp_path / f".sweep{i}.resume" / "sweep_state.jsonl", p)
         time.sleep(delay)
-        p.send_signal(signal.SIGINT)
+        p.send_signal(sig)
         _, err = p.communicate(timeout=120)
-        assert p.returncode == 130, (delay, err)
-        assert "interrupted; no results written" in err and "Traceback" not in err, err
+        assert p.returncode == rc, (delay, err)
+        assert f"{said}; no results written" in err and "Traceback" not in err, err
         assert not out.exists()
+
+
+@pytest.mark.slow
+def test_sigint_during_gm_sweep_exits_130_without_results(tmp_path):
+    # SIGINT used to land in numba's boxing of a kernel result now and then (2 of 5 tries):
+    # SystemError and a traceback. Now it is deferred to the next safe point.
+    _signal_during_gm_sweep(tmp_path, signal.SIGINT, 130, "interrupted")
+
+
+@pytest.mark.slow
+def test_sigterm_during_gm_sweep_exits_143_without_results(tmp_path):
+    # the command line's SIGTERM handler raises too: the same SystemError (3 of 12 tries,
+    # twice with exit status 1) until it was deferred like SIGINT
+    _signal_during_gm_sweep(tmp_path, signal.SIGTERM, 143, "terminated")
+
+
+def test_deferred_signals_run_their_handlers_at_the_next_check():
+    import os
+
+    from solver.gm import interrupt
+
+    class Stop(Exception):
+        pass
+
+    def stop(signum, frame):
+        raise Stop(signum)
+
+    steps = []
+    old = signal.signal(signal.SIGTERM, stop)
+    try:
+        with pytest.raises(Stop):
+            with interrupt.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.01)                 # a Python handler would have run by now
+                steps.append("after the signal")
+                interrupt.check()
+                steps.append("after check")
+        assert steps == ["after the signal"]
+        assert signal.getsignal(signal.SIGTERM) is stop
+        # Python's SIGINT handler: deferred to the end of the block when no check comes
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        with pytest.raises(KeyboardInterrupt):
+            with interrupt.deferred():
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.01)
+                steps.append("block ends")
+        assert steps[-1] == "block ends" and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        # a signal that is ignored stays ignored
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        with interrupt.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+            interrupt.check()
+        assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 @pytest.mark.slow

@@ -1,16 +1,18 @@
-"""Ctrl-C (SIGINT) around the compiled kernels of the GM.
+"""Ctrl-C (SIGINT) and SIGTERM around the compiled kernels of the GM.
 
 Python's default SIGINT handler raises KeyboardInterrupt in whatever Python code runs
-next. When that is the code numba runs to box a kernel's result (tuples, arrays), the
-exception is set while the kernel returns normally, and the call fails with
-``SystemError: CPUDispatcher(...) returned a result with an exception set`` instead of a
-clean KeyboardInterrupt (the command line then prints a traceback, not its
-"interrupted" line with exit status 130).
+next, and so does the command line's SIGTERM handler (``Terminated``). When that is the
+code numba runs to box a kernel's result (tuples, arrays), the exception is set while the
+kernel returns normally, and the call fails with ``SystemError: CPUDispatcher(...)
+returned a result with an exception set`` instead of a clean KeyboardInterrupt (the
+command line then prints a traceback, not its "interrupted"/"terminated" line with exit
+status 130/143).
 
-Inside :func:`deferred` the handler only records the signal; :func:`check` raises
-KeyboardInterrupt at the safe points the solvers call it from (between kernel calls: per
-sweep value, Newton iteration, integration chunk and continuation step), and leaving the
-block raises it if a signal came after the last check.
+Inside :func:`deferred` the handlers of SIGINT and SIGTERM only record the signal;
+:func:`check` runs the recorded signal's own handler (which raises) at the safe points the
+solvers call it from (between kernel calls: per sweep value, Newton iteration, integration
+chunk and continuation step), and leaving the block runs it if a signal came after the
+last check.
 """
 from __future__ import annotations
 
@@ -19,54 +21,74 @@ import signal
 import threading
 from contextlib import contextmanager
 
-_state = {"active": False, "pending": False}
+#: The signals whose Python handlers are deferred.
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+_state: dict = {"active": False, "pending": [], "handlers": {}}
 
 
 def _record(signum, frame):
-    _state["pending"] = True
+    if signum not in _state["pending"]:
+        _state["pending"].append(signum)
 
 
-def _take_pending() -> bool:
+def _take_pending() -> list:
     pending = _state["pending"]
-    _state["pending"] = False
+    _state["pending"] = []
     return pending
 
 
+def _deliver(pending, handlers) -> None:
+    # in arrival order; a handler that raises (both of ours do) ends the delivery
+    for signum in pending:
+        handlers[signum](signum, None)
+
+
 def check() -> None:
-    """Raise KeyboardInterrupt if SIGINT arrived inside :func:`deferred`."""
-    if _take_pending():
-        raise KeyboardInterrupt
+    """Run the handler of a signal that arrived inside :func:`deferred` (it raises)."""
+    if _state["pending"]:
+        _deliver(_take_pending(), _state["handlers"])
 
 
 @contextmanager
 def deferred():
-    """Defer SIGINT to the next :func:`check` (re-entrant; main thread only).
+    """Defer SIGINT and SIGTERM to the next :func:`check` (re-entrant; main thread only).
 
-    Only Python's default handler is replaced: an ignored SIGINT (a background job) or a
-    handler installed by the caller is left alone. A signal recorded when the block ends,
-    normally or by another exception, raises KeyboardInterrupt then.
+    Only Python-level handlers are deferred (Python's default SIGINT handler, the command
+    line's SIGTERM handler): an ignored signal (SIGINT of a background job started by a
+    script), a signal at its default action and a handler installed in C are left alone.
+    A signal recorded when the block ends, normally or by another exception, has its
+    handler run then.
     """
-    if (_state["active"] or threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+    if _state["active"] or threading.current_thread() is not threading.main_thread():
         yield
         return
-    _state["active"] = True
-    _state["pending"] = False
-    signal.signal(signal.SIGINT, _record)
+    handlers = {s: h for s in SIGNALS if callable(h := signal.getsignal(s))}
+    if not handlers:
+        yield
+        return
+    _state.update(active=True, pending=[], handlers=handlers)
+    for s in handlers:
+        signal.signal(s, _record)
     try:
         yield
     except BaseException:
-        _restore()
-        if _take_pending():
-            raise KeyboardInterrupt from None
+        _restore(handlers)
+        pending = _take_pending()
+        if pending:
+            try:
+                _deliver(pending, handlers)
+            except BaseException as e:
+                raise e from None
         raise
-    _restore()
-    check()
+    _restore(handlers)
+    _deliver(_take_pending(), handlers)
 
 
-def _restore() -> None:
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    _state["active"] = False
+def _restore(handlers) -> None:
+    for s, h in handlers.items():
+        signal.signal(s, h)
+    _state.update(active=False, handlers={})
 
 
 def interruptible(fn):

@@ -3,7 +3,8 @@
 In-process tests of :mod:`solver.results` with a stand-in for a case's run (writing a few
 files), then subprocess runs of real cases: refusals (exit 2, one line, nothing touched),
 two concurrent runs into one folder, an unwritable folder, and SIGINT/SIGTERM/SIGKILL
-followed by a rerun that resumes to the same numbers and leaves no stale folders.
+followed by a rerun that resumes to the same numbers and leaves no stale folders; a run
+started with SIGINT ignored (a background job) keeps it ignored and stops on SIGTERM.
 """
 from __future__ import annotations
 
@@ -306,6 +307,31 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
             first.wait()
     assert len(read_csv(tmp_path / "uc" / "uc_curve.csv")["H"]) == 240
     assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
+    # `cmd &` in a script starts the run with SIGINT ignored: it stays ignored (solver.case's
+    # docstring), and SIGTERM stops the run cleanly
+    p = subprocess.Popen(case_command(*UC, "--out", "uc"), cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    resume = tmp_path / ".uc.resume"
+    try:
+        _wait_for(lambda: _resume_rows(resume) >= 30, what="30 points")
+        p.send_signal(signal.SIGINT)
+        n = _resume_rows(resume)
+        _wait_for(lambda: _resume_rows(resume) >= n + 10 or p.poll() is not None, what="10 more points")
+        assert p.poll() is None, p.communicate()[1]
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 143, err
+    assert "terminated; no results written" in err and "Traceback" not in err, err
+    assert _leftovers(tmp_path) == [".uc.resume"]
 
 
 @pytest.mark.slow

@@ -269,8 +269,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run one case from the command line; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     # setuptools' own distutils logs the compiler commands of a form build: child processes
-    # (--workers) use the standard library's, which does not (read at interpreter start-up)
-    os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
+    # (--workers) use the standard library's, which does not (read at interpreter start-up).
+    # Python >= 3.12 has no distutils of its own: there the setting makes setuptools, and
+    # with it cffi's build of a form in a child, fail ("No module named 'distutils'").
+    if sys.version_info < (3, 12):
+        os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
     registry.discover()
     if not argv or argv[0] in ("--list", "-l"):
         print(_list_cases())

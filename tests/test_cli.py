@@ -125,6 +125,26 @@ def test_uc_curve_smoke_and_resume(tmp_path, monkeypatch):
     assert np.all(d["U_c"] < d["free_fall_speed"])
 
 
+def test_the_cli_leaves_its_child_processes_a_working_setuptools(monkeypatch, capsys):
+    """The pool processes of --workers build forms with cffi, which needs setuptools.
+
+    The CLI set SETUPTOOLS_USE_DISTUTILS=stdlib for them on every Python; on Python >= 3.12
+    (Debian 13) there is no stdlib distutils, setuptools failed to import in the children and
+    a form compiled there failed (onset_map --workers 2 with a cold JIT cache).
+    """
+    import os
+    import subprocess
+    import sys
+
+    from solver import case
+    monkeypatch.delenv("SETUPTOOLS_USE_DISTUTILS", raising=False)
+    assert case.main(["--list"]) == 0
+    capsys.readouterr()
+    p = subprocess.run([sys.executable, "-c", "import setuptools"], env=dict(os.environ),
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, (os.environ.get("SETUPTOOLS_USE_DISTUTILS"), p.stderr)
+
+
 @pytest.mark.slow
 def test_a_cold_form_compilation_prints_no_build_lines(tmp_path):
     """The first run of a form compiles it (cffi/setuptools): no gcc or build_ext lines reach the user."""

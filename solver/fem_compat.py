@@ -21,6 +21,12 @@ here (dolfinx 0.9 name)                   dolfinx 0.9                          d
 ``Expression(e, X).eval(mesh, cells)``    ``fem.Expression``                   ``eval(cells)``
 ========================================  ===================================  ============================
 
+A Ctrl-C or SIGTERM that arrives in a Python callback of a PETSc solve (residual, Jacobian,
+monitor, convergence test) leaves ``with petsc_callbacks():`` as the KeyboardInterrupt
+(or ``Terminated``) it is: petsc4py 3.18 re-raises it, petsc4py 3.22 raises
+``PETSc.Error(-1)`` from it (measured: a traceback and exit status 1 instead of 143, and in
+TS a reported step failure).
+
 PETSc objects made from a form by ``petsc.create_*`` / ``petsc.assemble_*`` keep the form's
 mesh alive: dolfinx 0.9 frees the mesh's duplicated MPI communicator with the mesh, and a
 matrix used after that (an eigenproblem's pencil returned from a function) crashes inside
@@ -32,6 +38,7 @@ spaces, the degrees of freedom and hence the numbers agree (checked in
 """
 from __future__ import annotations
 
+import contextlib
 import types
 
 import dolfinx
@@ -39,6 +46,7 @@ import numpy as np
 import ufl
 from dolfinx import fem as _fem
 from dolfinx.fem import petsc as _petsc
+from petsc4py import PETSc
 
 #: (major, minor, patch) of the dolfinx in use.
 DOLFINX_VERSION = tuple(int(p) for p in dolfinx.__version__.split(".")[:3] if p.isdigit())
@@ -125,3 +133,25 @@ petsc = types.SimpleNamespace(
     create_vector=_owning(_petsc.create_vector), create_matrix=_owning(_petsc.create_matrix),
     assemble_vector=_owning(_petsc.assemble_vector), assemble_matrix=_owning(_petsc.assemble_matrix),
     apply_lifting=_lifting, set_bc=_bc)
+
+
+@contextlib.contextmanager
+def petsc_callbacks():
+    """Around a PETSc solve with Python callbacks: an interrupt raised in one leaves as itself.
+
+    A KeyboardInterrupt (Ctrl-C, or the command line's ``Terminated`` on SIGTERM) or a
+    SystemExit raised in a callback comes out of the block as that exception, as petsc4py
+    3.18 does it; petsc4py 3.22 wraps it in ``PETSc.Error`` (error code -1, the exception as
+    ``__cause__``). Other exceptions of a callback are left as petsc4py gives them.
+    """
+    interrupt = None
+    try:
+        yield
+    except PETSc.Error as e:
+        cause = e.__cause__
+        if cause is None or isinstance(cause, Exception):
+            raise
+        interrupt = cause
+    if interrupt is not None:
+        raise interrupt   # outside the handler: not chained to the PETSc error
+

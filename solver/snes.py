@@ -28,7 +28,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
-from solver.fem_compat import petsc_vec
+from solver.fem_compat import petsc_callbacks, petsc_vec
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _count = itertools.count()
@@ -205,7 +205,7 @@ class SNESSolver:
         petsc_vec(self.u).copy(self.x)
         self._history = []
         t0 = time.perf_counter()
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"), petsc_callbacks():
             self.snes.solve(None, self.x)
         dt = time.perf_counter() - t0
         reason = self.snes.getConvergedReason()

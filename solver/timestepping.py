@@ -46,7 +46,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
-from solver.fem_compat import petsc_vec
+from solver.fem_compat import petsc_callbacks, petsc_vec
 
 
 @dataclass
@@ -278,7 +278,7 @@ class TSIntegrator:
         keep = self.y.copy()
         t_keep = self.time
         try:
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), petsc_callbacks():
                 self.ts.step()
         except PETSc.Error as e:
             keep.copy(self.y)

@@ -165,3 +165,64 @@ def test_matrix_outlives_its_mesh():
     assert abs(y.sum() - 1.0) < 1e-14        # the entries of the mass matrix sum to |[0, 1]|
     for obj in (M, x, y):
         obj.destroy()
+
+
+class _Stop(KeyboardInterrupt):
+    """Stands for the command line's ``Terminated`` (SIGTERM), a KeyboardInterrupt."""
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt, _Stop, SystemExit])
+def test_an_interrupt_in_a_petsc_callback_leaves_as_itself(exc):
+    # petsc4py 3.18 re-raises a callback's exception; 3.22 raises PETSc.Error(-1) from it,
+    # which turned Ctrl-C/SIGTERM during an assembly into a traceback with exit status 1
+    snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+    b = PETSc.Vec().createSeq(1)
+    x = b.duplicate()
+
+    def residual(snes, x, r):
+        raise exc("in the callback")
+    snes.setFunction(residual, b)
+    with pytest.raises(exc, match="in the callback") as info:
+        with fc.petsc_callbacks():
+            snes.solve(None, x)
+    assert type(info.value) is exc and info.value.__context__ is None
+
+    def wrong(snes, x, r):
+        raise ValueError("a bug")
+    snes.setFunction(wrong, b)
+    with pytest.raises((ValueError, PETSc.Error)):       # as petsc4py gives it (3.18: itself)
+        with fc.petsc_callbacks():
+            snes.solve(None, x)
+    with fc.petsc_callbacks():                           # nothing raised: nothing happens
+        pass
+    for obj in (snes, b, x):
+        obj.destroy()
+
+
+def _decay():
+    # u' + u = 0 (P1 on [0, 1]), and u - 1 = 0 for Newton
+    msh = interval_mesh(np.linspace(0.0, 1.0, 5))
+    V = fc.functionspace(msh, fc.element("Lagrange", "interval", 1))
+    u, ut, v = fem.Function(V), fem.Function(V), ufl.TestFunction(V)
+    u.x.array[:] = 1.0
+    return u, ut, v
+
+
+def test_an_interrupt_during_a_newton_solve_or_a_time_step_is_not_a_solve_failure():
+    from solver.snes import SNESSolver
+    from solver.timestepping import TSIntegrator
+    u, ut, v = _decay()
+    F = (u - 1.0) * v * ufl.dx
+    s = SNESSolver(fem.form(F), fem.form(ufl.derivative(F, u)), u, [])
+
+    def residual(snes, x, r):
+        raise _Stop()
+    s.snes.setFunction(residual, s.b)
+    with pytest.raises(_Stop):
+        s.solve()
+
+    def at_time(t):          # called by the TS residual callback before each assembly
+        raise _Stop()
+    integ = TSIntegrator((ut + u) * v * ufl.dx, u, ut, [], at_time=at_time)
+    with pytest.raises(_Stop):   # not SolveError ("time step ... failed in PETSc TS")
+        integ.step()

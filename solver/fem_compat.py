@@ -153,5 +153,5 @@ def petsc_callbacks():
             raise
         interrupt = cause
     if interrupt is not None:
-        raise interrupt   # outside the handler: not chained to the PETSc error
+        raise interrupt from None   # a traceback, if printed, does not show the PETSc error
 

@@ -185,7 +185,8 @@ def test_an_interrupt_in_a_petsc_callback_leaves_as_itself(exc):
     with pytest.raises(exc, match="in the callback") as info:
         with fc.petsc_callbacks():
             snes.solve(None, x)
-    assert type(info.value) is exc and info.value.__context__ is None
+    assert type(info.value) is exc and info.value.__cause__ is None
+    assert info.value.__context__ is None or info.value.__suppress_context__   # no PETSc error shown
 
     def wrong(snes, x, r):
         raise ValueError("a bug")

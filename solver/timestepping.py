@@ -132,7 +132,7 @@ class TSIntegrator:
         ts.setTime(0.0)
         ts.setTimeStep(dt0)
         ts.setMaxSteps(10**9)
-        ts.setMaxTime(np.inf)
+        ts.setMaxTime(1e300)                # PETSc 3.22 rejects inf in TSSetFromOptions (error 63)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         ts.setMaxSNESFailures(-1)           # a failed Newton solve rejects the step, it does not abort
         ts.setMaxStepRejections(40)        # then the step fails with a clear error

@@ -154,4 +154,3 @@ def petsc_callbacks():
         interrupt = cause
     if interrupt is not None:
         raise interrupt from None   # a traceback, if printed, does not show the PETSc error
-

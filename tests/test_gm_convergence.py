@@ -199,6 +199,9 @@ def test_deferred_signals_run_their_handlers_at_the_next_check():
 
     steps = []
     old = signal.signal(signal.SIGTERM, stop)
+    # Python's own SIGINT handler, as in a terminal (a test run started in the background
+    # inherits SIGINT ignored)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with pytest.raises(Stop):
             with interrupt.deferred():
@@ -210,7 +213,6 @@ def test_deferred_signals_run_their_handlers_at_the_next_check():
         assert steps == ["after the signal"]
         assert signal.getsignal(signal.SIGTERM) is stop
         # Python's SIGINT handler: deferred to the end of the block when no check comes
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
         with pytest.raises(KeyboardInterrupt):
             with interrupt.deferred():
                 os.kill(os.getpid(), signal.SIGINT)
@@ -226,6 +228,7 @@ def test_deferred_signals_run_their_handlers_at_the_next_check():
         assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGINT, old_int)
 
 
 @pytest.mark.slow

@@ -46,7 +46,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
-from solver.fem_compat import petsc_vec
+from solver.fem_compat import petsc_callbacks, petsc_vec
 
 
 @dataclass
@@ -132,7 +132,7 @@ class TSIntegrator:
         ts.setTime(0.0)
         ts.setTimeStep(dt0)
         ts.setMaxSteps(10**9)
-        ts.setMaxTime(np.inf)
+        ts.setMaxTime(1e300)                # PETSc 3.22 rejects inf in TSSetFromOptions (error 63)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         ts.setMaxSNESFailures(-1)           # a failed Newton solve rejects the step, it does not abort
         ts.setMaxStepRejections(40)        # then the step fails with a clear error
@@ -276,7 +276,7 @@ class TSIntegrator:
         keep = self.y.copy()
         t_keep = self.time
         try:
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), petsc_callbacks():
                 self.ts.step()
         except PETSc.Error as e:
             keep.copy(self.y)

@@ -3,7 +3,8 @@
 In-process tests of :mod:`solver.results` with a stand-in for a case's run (writing a few
 files), then subprocess runs of real cases: refusals (exit 2, one line, nothing touched),
 two concurrent runs into one folder, an unwritable folder, and SIGINT/SIGTERM/SIGKILL
-followed by a rerun that resumes to the same numbers and leaves no stale folders.
+followed by a rerun that resumes to the same numbers and leaves no stale folders; a run
+started with SIGINT ignored (a background job) keeps it ignored and stops on SIGTERM.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ENV, ROOT, case_command, error_lines, run_case
+from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
 
 from solver.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
 
@@ -194,39 +195,80 @@ def test_cli_overwrite_replaces_a_foreign_folder(tmp_path):
     assert _leftovers(tmp_path) == []
 
 
-def _nobody():
-    """preexec_fn dropping root to nobody (root ignores permissions), or None."""
-    if os.geteuid() != 0:
-        return None
+_NOBODY = {"user": 65534, "group": 65534, "extra_groups": []}
+
+
+def _nobody_runs_the_cli() -> bool:
+    """Whether user nobody can start this interpreter and import the CLI from this checkout.
+
+    Not in a root whose checkout and venv are under /root (mode 0700): there the exec of
+    the venv's python fails with PermissionError.
+    """
+    try:
+        p = subprocess.run([sys.executable, "-c", "import solver.case"], cwd="/", env=ENV,
+                           capture_output=True, timeout=120, **_NOBODY)
+    except PermissionError:
+        return False
+    return p.returncode == 0
+
+
+def _without_dac_override():
+    """A preexec_fn: root without the capabilities that override file permissions.
+
+    CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH leave the bounding set, so the exec'd process
+    (still uid 0, the owner of the checkout under /root) gets the kernel's own EACCES on a
+    folder of mode 0555, as any user would.
+    """
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_capbset_drop, cap_dac_override, cap_dac_read_search = 24, 1, 2
 
     def drop():
-        os.setgid(65534)
-        os.setuid(65534)
+        for cap in (cap_dac_override, cap_dac_read_search):
+            if libc.prctl(pr_capbset_drop, cap, 0, 0, 0) != 0:
+                raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
     return drop
 
 
 def test_cli_unwritable_folder_is_one_line(tmp_path):
+    # a folder this run may not write into, really (the kernel's EACCES, nothing patched):
+    # as a user, a folder of mode 0555; as root, who ignores permissions, the run is made
+    # user nobody when nobody can run the CLI from this checkout, else it is root without
+    # the capabilities that override permissions (the CI roots: the checkout is in /root)
+    import shutil
     import tempfile
+    how, kw = "as this user", {}
+    if os.geteuid() == 0:
+        if _nobody_runs_the_cli():
+            how, kw = "as nobody", _NOBODY
+        else:
+            how, kw = "as root without CAP_DAC_OVERRIDE", {"preexec_fn": _without_dac_override()}
     base = Path(tempfile.mkdtemp(prefix="threads-ro-"))
+    ro = base / "ro"
     try:
         base.chmod(0o755)
-        ro = base / "ro"
         ro.mkdir()
         ro.chmod(0o555)
-        p = run_case("steady_coiling", out=ro / "res", timeout=120, preexec_fn=_nobody())
-        assert p.returncode == 2, p.stderr
+        try:
+            p = run_case("steady_coiling", out=ro / "res", timeout=120, **kw)
+        except subprocess.TimeoutExpired:
+            raise
+        except subprocess.SubprocessError as e:      # prctl refused (no CAP_SETPCAP)
+            pytest.skip(f"cannot make a folder unwritable for root here: {e}")
+        assert p.returncode == 2, (how, p.stderr)
         lines = error_lines(p.stderr)
-        assert len(lines) == 1 and "cannot write there" in lines[0] and "Traceback" not in p.stderr
-        assert list(ro.iterdir()) == []
+        assert len(lines) == 1 and "cannot write there (Permission denied)" in lines[0], (how, p.stderr)
+        assert "Traceback" not in p.stderr, (how, p.stderr)
+        assert list(ro.iterdir()) == [], how
     finally:
-        ro.chmod(0o755)
-        import shutil
+        if ro.exists():
+            ro.chmod(0o755)
         shutil.rmtree(base)
 
 
 def _popen(args, out, cwd):
     return subprocess.Popen(case_command(*args, "--out", out), cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=child_preexec())
 
 
 def _wait_for(cond, timeout=120.0, what="condition"):
@@ -265,6 +307,31 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
             first.wait()
     assert len(read_csv(tmp_path / "uc" / "uc_curve.csv")["H"]) == 240
     assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
+    # `cmd &` in a script starts the run with SIGINT ignored: it stays ignored (solver.case's
+    # docstring), and SIGTERM stops the run cleanly
+    p = subprocess.Popen(case_command(*UC, "--out", "uc"), cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    resume = tmp_path / ".uc.resume"
+    try:
+        _wait_for(lambda: _resume_rows(resume) >= 30, what="30 points")
+        p.send_signal(signal.SIGINT)
+        n = _resume_rows(resume)
+        _wait_for(lambda: _resume_rows(resume) >= n + 10 or p.poll() is not None, what="10 more points")
+        assert p.poll() is None, p.communicate()[1]
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 143, err
+    assert "terminated; no results written" in err and "Traceback" not in err, err
+    assert _leftovers(tmp_path) == [".uc.resume"]
 
 
 @pytest.mark.slow

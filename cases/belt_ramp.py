@@ -126,16 +126,29 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
 
 
 def _gm_sweep(steps, down: bool) -> dict:
-    """The geometrical model (seed law) swept over the same speeds: intervals as gm_sweep's."""
+    """The geometrical model (seed law) swept over the same speeds: intervals as gm_sweep's.
+
+    The model is defined for 0 <= v <= 1; above V = U_c the thread is straight (the model's
+    own limit), so speeds above 1 are recorded as ``straight`` without a sweep.
+    """
+    from types import SimpleNamespace
+
     from solver.gm.analysis import intervals, sweep
 
+    def run(vs, start=None):
+        inside = [v for v in vs if v <= 1.0]
+        recs = sweep(inside, None, start) if inside else []
+        it = iter(recs)
+        out = [next(it) if v <= 1.0 else SimpleNamespace(v=v, pattern="straight", orbit=None) for v in vs]
+        return out, (recs[-1].orbit.u0 if recs and recs[-1].orbit is not None else None)
+
     vu = [v for d, v in steps if d == "up"]
-    up = sweep(vu, None)
+    up, last = run(vu)
     out = {"up": intervals(up), "down": []}
     if down:
         # from the top speed down, as gm_sweep (and the rod's down intervals) do
         vd = [vu[-1]] + [v for d, v in steps if d == "down"]
-        dn = sweep(vd, None, up[-1].orbit.u0 if up[-1].orbit is not None else None)
+        dn, _ = run(vd, last)
         out["down"] = intervals(dn[::-1])
     return out
 

@@ -252,6 +252,7 @@ def test_restart_from_a_folder_and_not_periodic_is_a_result(tmp_path):
     assert c.returncode == 2 and "mesh" in c.stderr
 
 
+@pytest.mark.slow
 def test_checkpoint_resumes_to_the_same_state(coil20):
     """A run stopped half-way and resumed from its checkpoint ends where one run straight through ends.
 

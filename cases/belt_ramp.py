@@ -34,12 +34,12 @@ from solver.rod.parameters import BeltStepParams, BeltThreadParams, check_belt_p
 class BeltRampParams(BeltStepParams, BeltThreadParams):
     """Parameters of the belt ramp."""
 
-    # the defaults are a quick look (9 speeds, a few minutes); the README's table is
+    # the defaults are a quick look (7 speeds, a few minutes); the README's table is
     # --dv 0.15 --cells 24 (17 speeds), a finer ramp takes proportionally longer
     cells: int = param(24, "number of cells on the arc length", range=Range(4, 1e5, False, False))
     v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
-    dv: float = param(0.3, "belt-speed step, in U_c", range=Range(0, 1, True, False))
+    dv: float = param(0.4, "belt-speed step, in U_c", range=Range(0, 1, True, False))
     wait_periods: float = param(15.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
     down: bool = param(True, "also ramp back down")
     plots: bool = param(True, "write the PNG pictures")

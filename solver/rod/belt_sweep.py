@@ -9,7 +9,7 @@ each H) are made of these.
 
 A step whose run cannot go on (a :class:`~solver.errors.SolveError`) is recorded as
 ``failed`` with the reason, and the next speed starts again from the last good state. A
-step is also capped at 300 time steps per coiling period waited (then ``not_periodic``,
+step is also capped at 120 time steps per coiling period waited (then ``not_periodic``,
 "stopped after N steps"): a heel chattering on the belt must not hold the sweep.
 """
 from __future__ import annotations
@@ -108,10 +108,10 @@ def run_ramp(ref: belt_io.CoilReference, steps: list[tuple[str, float]], *, opti
     import dataclasses
 
     st = done or RampState()
-    # at most 300 steps per coiling period waited on average (a pattern takes 55 to 80 at
-    # tol 1e-5): a heel chattering on the belt (rolls every few steps) ends as not_periodic
-    # rather than holding the whole sweep
-    options = dataclasses.replace(options, max_steps=min(options.max_steps, int(300 * wait_periods)))
+    # at most 120 steps per coiling period waited on average (a pattern takes 55 to 80 at
+    # tol 1e-5): a heel chattering on the belt (an event every few steps, each a restart
+    # costing about 0.1 s) ends as not_periodic rather than holding the whole sweep
+    options = dataclasses.replace(options, max_steps=min(options.max_steps, int(120 * wait_periods)))
     for j, (direction, v) in enumerate(steps):
         if j < len(st.rows):
             continue

@@ -47,6 +47,7 @@ def seed_runs(tmp_path_factory):
     return root, chk
 
 
+@pytest.mark.slow
 def test_seed_law_reproduces_gm_bifurcation_and_gm_sweep_exactly(seed_runs):
     root, chk = seed_runs
     seed = chk["sources"]["seed"]
@@ -64,6 +65,7 @@ def test_seed_law_reproduces_gm_bifurcation_and_gm_sweep_exactly(seed_runs):
         assert any(abs(float(v) - b["v"]) < 1e-11 for v in hits), (b, hits)
 
 
+@pytest.mark.slow
 def test_rod_column_and_absent_sources(seed_runs):
     root, chk = seed_runs
     tab = read_csv(root / "check" / "thresholds.csv")

@@ -40,8 +40,8 @@ def test_schedule_and_intervals_in_gm_sweep_format():
 def test_ramp_names_the_patterns_of_independent_runs(tmp_path):
     """A ramp 0 -> 0.15 -> 0 U_c at H = 1 against a belt run at 0.15 U_c from the standard start."""
     common = ["--cells", "20", "--no-progress", "--no-plots"]
-    r = run_case("belt_ramp", "--v-max", "0.15", "--dv", "0.15", "--measure-periods", "3", *common,
-                 out=tmp_path / "ramp", timeout=1200)
+    r = run_case("belt_ramp", "--v-max", "0.15", "--dv", "0.15", "--measure-periods", "3", "--wait-periods", "25",
+                 *common, out=tmp_path / "ramp", timeout=1200)
     assert r.returncode == 0, r.stderr
     iv = json.loads((tmp_path / "ramp" / "intervals.json").read_text())
     assert set(iv) == {"up", "down"}

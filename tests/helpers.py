@@ -59,6 +59,32 @@ def run_case(*args, out=None, timeout: float = 900, prefix=(), cwd=ROOT, **kw) -
                           preexec_fn=child_preexec(kw.pop("preexec_fn", None)), **kw)
 
 
+def terminate_when(args, ready, *, wait: float = 600, delay: float = 0.0, cwd=ROOT) -> tuple[int, str]:
+    """Start ``python -m solver.case ARGS``, send it SIGTERM once ``ready()`` holds (then ``delay`` s).
+
+    Returns (exit status, stderr). Fails the test when the run ends first or ``ready`` takes
+    longer than ``wait`` seconds; the child is killed whatever happens.
+    """
+    import signal
+    import time
+    p = subprocess.Popen(case_command(*args), cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=child_preexec())
+    try:
+        t0 = time.time()
+        while not ready():
+            assert p.poll() is None, p.communicate()
+            assert time.time() - t0 < wait, f"not ready after {wait} s"
+            time.sleep(0.1)
+        time.sleep(delay)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return p.returncode, err
+
+
 def mpirun(n: int) -> list[str] | None:
     """The ``mpirun`` prefix for ``n`` ranks (oversubscribed: the CI machine has 2 cores), or None."""
     exe = shutil.which("mpirun")

@@ -278,29 +278,12 @@ def test_checkpoint_resumes_to_the_same_state(coil20):
 @pytest.mark.slow
 def test_interrupted_run_keeps_a_checkpoint_and_resumes(tmp_path):
     """SIGTERM: exit 143, no results folder, a checkpoint beside it; the same command resumes from it."""
-    import signal
-    import subprocess
-    import time
-
-    from helpers import ENV, case_command
+    from helpers import terminate_when
     args = ["belt", "--V-over-Uc", "0.3", "--periods", "3", "--cells", "20", "--no-progress", "--no-plots",
             "--out", str(tmp_path / "r")]
     ck = tmp_path / ".r.resume" / "checkpoint.npz"
-    p = subprocess.Popen(case_command(*args), env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         cwd=tmp_path)
-    try:
-        t0 = time.time()
-        while not ck.exists():
-            assert p.poll() is None, p.communicate()
-            assert time.time() - t0 < 600, "no checkpoint after 600 s"
-            time.sleep(0.1)
-        time.sleep(0.5)
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 143, err
+    rc, err = terminate_when(args, ck.exists, delay=0.5, cwd=tmp_path)
+    assert rc == 143, err
     assert not (tmp_path / "r").exists() and ck.exists()
     q = run_case(*args[:-2], out=tmp_path / "r", cwd=tmp_path, timeout=600)
     assert q.returncode == 0, q.stderr

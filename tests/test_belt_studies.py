@@ -8,13 +8,10 @@ resumed after an interruption, and under MPI.
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import time
 
 import numpy as np
 import pytest
-from helpers import ENV, case_command, mpirun, run_case
+from helpers import mpirun, run_case, terminate_when
 
 from solver.results import read_csv
 from solver.rod.belt_sweep import intervals, schedule
@@ -78,19 +75,9 @@ def test_phase_diagram_resumes_and_runs_under_mpi(tmp_path):
     # interrupted after the first height is done: the rerun computes only the other one
     work = tmp_path / "int"
     work.mkdir()
-    p = subprocess.Popen(case_command(*PD, "--out", str(work / "pd")), env=ENV, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    try:
-        t0 = time.time()
-        while not list((work / ".pd.resume").glob("item-*.pkl")):
-            assert p.poll() is None and time.time() - t0 < 900, p.communicate()
-            time.sleep(0.1)
-        p.send_signal(signal.SIGTERM)
-        _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 143, err
+    rc, err = terminate_when([*PD, "--out", str(work / "pd")],
+                             lambda: bool(list((work / ".pd.resume").glob("item-*.pkl"))), wait=900)
+    assert rc == 143, err
     again = run_case(*PD, out=work / "pd", timeout=1200)
     assert again.returncode == 0, again.stderr
     s = json.loads((work / "pd" / "summary.json").read_text())

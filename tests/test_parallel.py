@@ -215,27 +215,15 @@ def test_sigterm_during_a_worker_pool_exits_143_promptly(tmp_path):
 
     (A parent blocked for ever in the pool's clean-up, its workers gone, was seen once.)
     """
-    import signal
-    import subprocess
     import time
 
-    from helpers import case_command
+    from helpers import terminate_when
     args = ["phase_diagram", "--H-min", "0.8", "--H-max", "1.0", "--H-points", "2", "--v-min", "0.3", "--v-max",
             "1.1", "--v-points", "3", "--cells", "16", "--wait-periods", "12", "--workers", "2", "--no-progress",
             "--out", str(tmp_path / "pd")]
-    p = subprocess.Popen(case_command(*args), env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        t0 = time.time()
-        while not (tmp_path / ".pd.resume" / "meta.json").exists():
-            assert p.poll() is None and time.time() - t0 < 300, p.communicate()
-            time.sleep(0.1)
-        time.sleep(8.0)                 # the workers are in their first belt runs
-        p.send_signal(signal.SIGTERM)
-        t1 = time.time()
-        _, err = p.communicate(timeout=60)
-        assert time.time() - t1 < 60
-    finally:
-        if p.poll() is None:
-            p.kill()
-    assert p.returncode == 143, err
+    t0 = time.time()
+    # 8 s after the sweep starts: the workers are in their first belt runs
+    rc, err = terminate_when(args, (tmp_path / ".pd.resume" / "meta.json").exists, wait=300, delay=8.0)
+    assert time.time() - t0 < 300 + 8 + 60
+    assert rc == 143, err
     assert "terminated" in err and not (tmp_path / "pd").exists() and (tmp_path / ".pd.resume").is_dir()

@@ -146,7 +146,8 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
         if any(abs(prev.get(k, mine[k]) - mine[k]) > 1e-12 * max(1.0, abs(mine[k])) for k in ("H", "a0", "U0")):
             raise ParameterError(f"--restart {p.restart}: that run's thread (H, a0, U0 = {prev.get('H')}, "
                                  f"{prev.get('a0')}, {prev.get('U0')}) is not this one")
-        if int(state["y"].size) != int(_ndofs(ref)):
+        mesh = ("cells", "degree", "grading", "grading_width", "grading_nozzle", "grading_nozzle_width")
+        if any(smeta.get("params", {}).get(k) != getattr(p, k) for k in mesh):
             raise ParameterError(f"--restart {p.restart}: that run's mesh differs (give the same --cells, --degree, "
                                  "--grading)")
         start = "state"
@@ -185,11 +186,6 @@ def belt_io_meta(meta: dict) -> dict:
     for k in ("plots", "periods"):
         prm.pop(k, None)
     return json.loads(json.dumps({**meta, "params": prm}, sort_keys=True, default=str))
-
-
-def _ndofs(ref) -> int:
-    from solver.rod.quasistatic import QuasiStaticRod
-    return QuasiStaticRod(ref.thread, ref.disc, 0.0, laid=True, mass="area").bvp.ndofs
 
 
 def _fmt(v, f=".5g"):

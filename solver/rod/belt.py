@@ -1190,6 +1190,8 @@ class BeltSimulation:
         """
         self._reset_records()
         y = np.asarray(ck["y"])
+        if y.size != self.bvp.ndofs:
+            raise ValueError(f"the state has {y.size} unknowns, this mesh {self.bvp.ndofs}: another mesh")
         self.t = self.t0 = float(ck["t"])
         self.ramp = (self.t, ramp * self.Tc if abs(float(ck["V"]) - self.V) > 0 else 0.0, float(ck["V"]))
         self.set_mode(str(ck["mode"]))

@@ -7,7 +7,7 @@ At H = 1, a0 = U0 = 0.05 (coiling period 3.93):
 1. **Saturated meanders at V = 0.9 U_c**: frequency and lateral amplitude of the periodic
    orbit, from the standard start (the coil, the belt ramped up), for BDF3 at several
    tolerances on 20 and 40 P3 cells, against a fine run (60 cells, tol 1e-8); and for the
-   backward-Euler stepper of :func:`solver.rod.belt.simulate` (fixed steps T_c/40, T_c/80,
+   backward-Euler stepper of :func:`solver.rod.scenes.belt.simulate` (fixed steps T_c/40, T_c/80,
    T_c/160, from the perturbed dragged thread) on 40 cells.
 2. **Translated coiling at V = 0.15 U_c**: the loop period, BDF3 at the same settings.
 
@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.results import write_csv
-from solver.rod import belt_io
-from solver.rod.belt import BeltOptions, simulate
+from solver.framework.results import write_csv
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
+from solver.rod.scenes import belt_io
+from solver.rod.scenes.belt import BeltOptions, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"
@@ -83,7 +83,7 @@ def bdf(v: float, cells: int, tol: float, periods: float = 60) -> dict:
 
 
 def backward_euler(v: float, cells: int, steps_per_period: int, periods: float) -> dict:
-    from solver.rod.stability import MeanderStability
+    from solver.rod.scenes.stability import MeanderStability
     disc = Discretisation(n_cells=cells, degree=3)
     ref = belt_io.prepare(TH, disc)
     stab = MeanderStability(TH, disc)

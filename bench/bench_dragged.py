@@ -29,12 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.results import write_csv
-from solver.rod.dragged import solve_dragged
+from solver.framework.results import write_csv
 from solver.rod.model import Thread
-from solver.rod.onset import onset
-from solver.rod.stability import MeanderStability
-from solver.rod.steady import Discretisation, SteadyCoiling, solve_robust
+from solver.rod.scenes.dragged import solve_dragged
+from solver.rod.scenes.onset import onset
+from solver.rod.scenes.stability import MeanderStability
+from solver.rod.scenes.steady import Discretisation, SteadyCoiling, solve_robust
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"

@@ -51,11 +51,11 @@ from scipy.integrate import solve_ivp
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from solver.framework.results import write_csv, write_json  # noqa: E402
 from solver.gm.analysis import START, diagram, sweep  # noqa: E402
 from solver.gm.curvature import SEED_B  # noqa: E402
 from solver.gm.model import GM  # noqa: E402
 from solver.gm.orbits import find_orbit, refine  # noqa: E402
-from solver.results import write_csv, write_json  # noqa: E402
 
 OUT = ROOT / "bench" / "results"
 TWO_PI = 2 * math.pi

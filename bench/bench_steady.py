@@ -35,9 +35,9 @@ sys.path.insert(0, str(ROOT))
 if sys.version_info < (3, 12):  # stdlib distutils: quiet JIT builds; Python >= 3.12 has none
     os.environ.setdefault("SETUPTOOLS_USE_DISTUTILS", "stdlib")
 
-from solver.rod import bvp_reference as ref  # noqa: E402
+from solver.reference import bvp_reference as ref  # noqa: E402
 from solver.rod.model import Thread  # noqa: E402
-from solver.rod.steady import Discretisation, SteadyCoiling, solve_robust  # noqa: E402
+from solver.rod.scenes.steady import Discretisation, SteadyCoiling, solve_robust  # noqa: E402
 
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
 STARTS = {"warm": 0.001, "step": 0.9 / 49}
@@ -119,7 +119,7 @@ def bench_bvp(refv, repeat, rows):
 
 def cold_jit():
     """Wall time of building the FE problem with an empty JIT cache (fresh process)."""
-    code = ("import time; t=time.perf_counter(); from solver.rod.steady import SteadyCoiling, Discretisation;"
+    code = ("import time; t=time.perf_counter(); from solver.rod.scenes.steady import SteadyCoiling, Discretisation;"
             "from solver.rod.model import Thread; t1=time.perf_counter();"
             "SteadyCoiling(Thread(0.8,0.03,0.003), Discretisation(40,3)); print(t1-t, time.perf_counter()-t1)")
     with tempfile.TemporaryDirectory() as home:
@@ -149,7 +149,7 @@ def main():
                             text=True).stdout.strip()
     machine = (f"{platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"{platform.python_version()}")
-    from solver.results import write_csv
+    from solver.framework.results import write_csv
     write_csv(a.out / "steady_bench.csv", ["method", "start", "degree", "mesh", "dofs", "wall_time_s",
                                            "rel_error", "iterations"], rows)
     print(f"\nmachine: {machine}; commit {commit}")

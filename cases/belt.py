@@ -3,7 +3,7 @@
 Lab frame, inertia-free (the seed's quasi-static limit); nozzle at (0, 0, H) pointing down,
 belt z = 0 moving at V e_x. Physics terms: gravity, stretching, bending, twist; surface
 tension when ``--gamma > 0``. Contact: glued (u = V e_x, omega = 0) at a free contact
-s = L(t), with the complementarity of :class:`solver.rod.belt.BeltSimulation` (touchdowns of
+s = L(t), with the complementarity of :class:`solver.rod.scenes.belt.BeltSimulation` (touchdowns of
 interior points, the heel rolling on, the contact sticking and laying). Time integration:
 PETSc TS, BDF of order ``--order`` with local error control ``--tol``.
 
@@ -37,8 +37,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from solver import registry
-from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, param
+from solver.framework import registry
+from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, param
 from solver.rod.parameters import LEN, SPEED, DiscParams, ThreadParams, check_dragged_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
@@ -92,7 +92,7 @@ def check(p: BeltParams) -> None:
 
 
 def _given(p):
-    from solver.params import given
+    from solver.framework.params import given
     return given(p)
 
 
@@ -104,7 +104,7 @@ def cost(p: BeltParams) -> float:
 def belt_speed(p, U_c: float) -> float:
     """The dimensionless belt speed from --V-over-Uc, --V or --V-si."""
     if p.V_si is not None:
-        from solver.units import Scales
+        from solver.framework.units import Scales
         return p.V_si / Scales(p.nu, p.g).speed
     if p.V is not None:
         return p.V
@@ -112,8 +112,8 @@ def belt_speed(p, U_c: float) -> float:
 
 
 def options_from(p):
-    """The :class:`~solver.rod.belt.BeltOptions` of the parameters."""
-    from solver.rod.belt import BeltOptions
+    """The :class:`~solver.rod.scenes.belt.BeltOptions` of the parameters."""
+    from solver.rod.scenes.belt import BeltOptions
     return BeltOptions(tol=p.tol, order=p.order, return_tol=p.return_tol, measure_periods=p.measure_periods)
 
 
@@ -121,7 +121,7 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
     """Run, classify, write the results folder."""
     from tqdm import tqdm
 
-    from solver.rod import belt_io
+    from solver.rod.scenes import belt_io
 
     th, record = thread_from(p)
     disc = disc_from(p)

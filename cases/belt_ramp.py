@@ -1,6 +1,6 @@
 """The belt ramped quasi-statically up and down: the rod's own hysteresis, beside the geometrical model's.
 
-The seed's protocol with the time-dependent FE rod (:mod:`solver.rod.belt_sweep`): from the
+The seed's protocol with the time-dependent FE rod (:mod:`solver.studies.ramp`): from the
 steady coil at V = 0 the belt speed is stepped by ``--dv`` (in U_c) up to ``--v-max`` and back
 down; at each speed the belt changes speed over ``--ramp-periods`` coiling periods, the
 thread gets a kick of ``--perturbation`` R_c, and the run goes on until its pattern is
@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver import registry
-from solver.params import ParameterError, Range, as_dict, param
+from solver.framework import registry
+from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import BeltStepParams, BeltThreadParams, check_belt_params, disc_from, thread_from
 
 
@@ -50,7 +50,7 @@ def check(p: BeltRampParams) -> None:
     check_belt_params(p)
     if not p.v_max > p.v_min:
         raise ParameterError(f"--v-max must exceed --v-min, got {p.v_max} and {p.v_min}")
-    from solver.rod.belt_sweep import schedule
+    from solver.studies.ramp import schedule
     try:
         schedule(p.v_min, p.v_max, p.dv, p.down)
     except ValueError as e:
@@ -59,7 +59,7 @@ def check(p: BeltRampParams) -> None:
 
 def cost(p: BeltRampParams) -> float:
     """Rough run time [s]: about 12 s per speed at 40 P3 cells (a pattern measured in about 12 periods)."""
-    from solver.rod.belt_sweep import schedule
+    from solver.studies.ramp import schedule
     n = len(schedule(p.v_min, p.v_max, p.dv, p.down))
     return 5.0 + 12.0 * n * p.cells * p.degree / 120 * min(p.wait_periods, 25.0) / 25.0
 
@@ -69,10 +69,10 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
     from tqdm import tqdm
 
     from postprocess import plot_folder
-    from solver.results import write_columns, write_json
-    from solver.rod import belt_io
-    from solver.rod.belt import BeltOptions
-    from solver.rod.belt_sweep import ROW_KEYS, RampState, intervals, radius_collapse, run_ramp, schedule
+    from solver.framework.results import write_columns, write_json
+    from solver.rod.scenes import belt_io
+    from solver.rod.scenes.belt import BeltOptions
+    from solver.studies.ramp import ROW_KEYS, RampState, intervals, radius_collapse, run_ramp, schedule
 
     th, record = thread_from(p)
     disc = disc_from(p)

@@ -2,7 +2,7 @@
 
 From ``--V-max-over-Uc`` times the coiling speed down to ``--V-min-over-Uc`` times it (U_c
 from the steady-coiling solver at the same H, a0, U0), the belt speed becomes an unknown and
-each step solves the 18-unknown problem of :mod:`solver.rod.dragged` with a
+each step solves the 18-unknown problem of :mod:`solver.rod.scenes.dragged` with a
 pseudo-arclength row on the scaled contact scalars (ln V, x_c/H, L/H): the branch can pass
 folds in V (the CSV then lists V going back and forth, in arclength order, and
 ``summary.json`` lists the folds found).
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
-from solver.params import POSITIVE, ParameterError, Range, as_dict, param
-from solver.results import write_columns, write_csv, write_json
+from solver.framework import registry
+from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, param
+from solver.framework.results import write_columns, write_csv, write_json
 from solver.rod.parameters import H_RANGE, LEN, DiscParams, ThreadParams, check_dragged_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
@@ -82,10 +82,10 @@ def crossings(fixed, pts, f) -> list[float]:
     """The belt speeds where ``f(result)`` changes sign along the branch, located by Brent.
 
     Each sign change between two branch points is refined by solves at fixed V started from
-    the nearer point (:func:`solver.rod.dragged.locate_crossing`), so the speeds do not
+    the nearer point (:func:`solver.rod.scenes.dragged.locate_crossing`), so the speeds do not
     depend on where the continuation put its points.
     """
-    from solver.rod.dragged import locate_crossing
+    from solver.rod.scenes.dragged import locate_crossing
 
     vals = np.array([f(b.result) for b in pts])
     out = []
@@ -99,12 +99,12 @@ def crossings(fixed, pts, f) -> list[float]:
 
 
 def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
-    """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.belt.simulate`)."""
+    """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.scenes.belt.simulate`)."""
     speeds = p.meanders_at
     if not speeds:
         return []
-    from solver.rod.belt import simulate
-    from solver.rod.stability import MeanderStability
+    from solver.rod.scenes.belt import simulate
+    from solver.rod.scenes.stability import MeanderStability
     stab = MeanderStability(th, disc, ctx.petsc_options)
     dt = 2 * np.pi / (sres.Omega_c * 40)
     res = []
@@ -145,12 +145,12 @@ def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
 
 def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     """Steady coiling for U_c, then the branch and the profiles."""
-    from solver.rod.dragged import DraggedThread, branch
+    from solver.rod.scenes.dragged import DraggedThread, branch
 
     th, record = thread_from(p)
     disc = disc_from(p)
     t0 = time.perf_counter()
-    from solver.rod.steady import solve_steady
+    from solver.rod.scenes.steady import solve_steady
     coil, sres = solve_steady(th, disc, ctx.petsc_options)
     steady_prof = coil.profiles()
     U_c = sres.U_c
@@ -179,7 +179,7 @@ def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
     for v in p.profiles_at:
         Vt = v * U_c
         if not (V.min() <= Vt <= V.max()):
-            from solver.rod.dragged import solve_dragged
+            from solver.rod.scenes.dragged import solve_dragged
             fixed2, _ = solve_dragged(th, Vt, disc, ctx.petsc_options, start=fixed if profiles else None)
             prof = fixed2.profiles()
         else:

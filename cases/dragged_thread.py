@@ -5,7 +5,7 @@ terms: gravity, stretching, bending, twist (always); surface tension when ``--ga
 inertia with ``--inertia`` (lab-frame steady acceleration U U' d + U^2 d'). Contact: glued
 (no slip u = V e_x and no rotation omega = 0 at the contact, as in DVR); the contact
 position is an unknown. Equations, boundary conditions and the condition count:
-:mod:`solver.rod.dragged`. Scaling: lengths (nu^2/g)^(1/3), speeds (nu g)^(1/3); an SI
+:mod:`solver.rod.scenes.dragged`. Scaling: lengths (nu^2/g)^(1/3), speeds (nu g)^(1/3); an SI
 belt speed ``--V-si`` (m/s) needs ``--nu``.
 
 Heel measures (summary.json): ``heel_angle`` = the largest backward lean of the tangent
@@ -26,9 +26,9 @@ import time
 from dataclasses import dataclass
 
 from postprocess import plot_folder
-from solver import registry
-from solver.params import POSITIVE, as_dict, param
-from solver.results import write_json
+from solver.framework import registry
+from solver.framework.params import POSITIVE, as_dict, param
+from solver.framework.results import write_json
 from solver.rod.parameters import (
     H_RANGE,
     LEN,
@@ -62,16 +62,16 @@ def cost(p: DraggedParams) -> float:
 def belt_speed(p) -> float:
     """The dimensionless belt speed from --V or --V-si."""
     if getattr(p, "V_si", None) is not None:
-        from solver.units import Scales
+        from solver.framework.units import Scales
         return p.V_si / Scales(p.nu, p.g).speed
     return p.V
 
 
 def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     """Solve, report and write the results folder."""
-    from solver.rod import exact
-    from solver.rod.dragged import solve_dragged
+    from solver.reference import exact
     from solver.rod.output import write_profile, write_thread_fields
+    from solver.rod.scenes.dragged import solve_dragged
 
     th, record = thread_from(p)
     V = belt_speed(p)
@@ -89,7 +89,7 @@ def run(p: DraggedParams, ctx: registry.RunContext) -> dict:
     steady_prof = None
     if p.compare_coiling:
         from solver.errors import SolveError
-        from solver.rod.steady import solve_steady
+        from solver.rod.scenes.steady import solve_steady
         try:
             coil, sres = solve_steady(th, disc, ctx.petsc_options)
             steady_prof = coil.profiles()

@@ -22,10 +22,10 @@ import time
 from dataclasses import dataclass
 
 from postprocess import plot_folder
-from solver import registry
+from solver.framework import registry
+from solver.framework.params import Range, as_dict, exclusive, param
 from solver.gm.cli import LawParams
 from solver.gm.interrupt import interruptible
-from solver.params import Range, as_dict, exclusive, param
 
 
 @dataclass(frozen=True)
@@ -48,9 +48,9 @@ def check(p: GMBifurcationParams) -> None:
 @interruptible
 def run(p: GMBifurcationParams, ctx: registry.RunContext) -> dict:
     """Continue all branches, locate bifurcations, write the results."""
+    from solver.framework.results import write_columns, write_json
     from solver.gm.analysis import diagram
     from solver.gm.cli import law_from
-    from solver.results import write_columns, write_json
 
     law = law_from(p)
     bar = None

@@ -36,10 +36,10 @@ from typing import ClassVar
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
+from solver.framework import registry
+from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.gm.cli import LawParams
 from solver.gm.interrupt import interruptible
-from solver.params import POSITIVE, ParameterError, Range, as_dict, param
 
 #: the sources in table order, and what a source that was not run says in its column
 SOURCES = ("seed", "fitted", "table", "rod")
@@ -81,7 +81,7 @@ def read_kappa_fit(folder: str) -> dict:
     """b, H and the tabulated law of a kappa_fit folder (``ParameterError`` naming ``--kappa-fit``)."""
     from cases.kappa_fit import TABLE_FILE
     from solver.gm.cli import law_from
-    from solver.kappa import read_summary
+    from solver.studies.kappa import read_summary
     try:
         summ = read_summary(Path(folder), "kappa_fit")
     except ValueError as e:
@@ -104,7 +104,7 @@ def read_ramp(folder: str) -> dict:
     """The intervals and H of a belt_ramp folder (``ParameterError`` naming ``--ramp``)."""
     import json
 
-    from solver.kappa import read_summary
+    from solver.studies.kappa import read_summary
     try:
         summ = read_summary(Path(folder), "belt_ramp")
     except ValueError as e:
@@ -234,8 +234,8 @@ def table_rows(sources: dict) -> list[dict]:
 @interruptible
 def run(p: GMCheckParams, ctx: registry.RunContext) -> dict:
     """Run the GM with each law, read the rod's intervals, write the table and the picture."""
+    from solver.framework.results import write_csv, write_json
     from solver.gm.curvature import SEED_B, seed_law
-    from solver.results import write_csv, write_json
     kf, rp, H = inputs(p)
     laws = [("seed", seed_law(SEED_B))]
     if kf is not None:

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
+from solver.framework import registry
+from solver.framework.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, given, param
 from solver.gm.cli import LawParams
 from solver.gm.interrupt import interruptible
-from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, given, param
 
 
 @dataclass(frozen=True)
@@ -69,11 +69,11 @@ def cost(p: GMOrbitParams) -> float:
 @interruptible
 def run(p: GMOrbitParams, ctx: registry.RunContext) -> dict:
     """Find, refine and write the attracting orbit at v."""
+    from solver.framework.results import write_columns, write_json
     from solver.gm.analysis import START
     from solver.gm.cli import law_from
     from solver.gm.model import GM, trace
     from solver.gm.orbits import find_orbit, n_steps, name_orbit, orbit_trajectory
-    from solver.results import write_columns, write_json
 
     law = law_from(p)
     model = GM(p.v, law)

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
+from solver.framework import registry
+from solver.framework.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, param
 from solver.gm.cli import LawParams
 from solver.gm.interrupt import interruptible
-from solver.params import UNIT_INTERVAL, ParameterError, Range, as_dict, exclusive, param
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,9 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     Resumable: each finished value is saved in the resume folder, so an interrupted sweep
     started again with the same parameters continues where it stopped.
     """
+    from solver.framework.results import write_columns, write_json
     from solver.gm.analysis import intervals, sweep
     from solver.gm.cli import law_from
-    from solver.results import write_columns, write_json
 
     law = law_from(p)
     vs = np.linspace(p.v_min, p.v_max, p.points)

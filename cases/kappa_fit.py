@@ -11,7 +11,7 @@ the contact), are fitted with the seed's law
     A(\phi) = \frac{b^2\cos\phi}{1 - b\cos\phi}
 
 (seed: b = 0.715 from DVR runs at H = 0.6, 0 < V/U_c < 0.4). The numerics are in
-:mod:`solver.kappa`: weights by time step, one weight per run, the standard error of b from
+:mod:`solver.studies.kappa`: weights by time step, one weight per run, the standard error of b from
 cluster-robust least squares (blocks of one period, and whole runs), the collapse of the
 seed's Fig. 3, and a tabulated law.
 
@@ -45,8 +45,8 @@ from pathlib import Path
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
-from solver.params import ParameterError, Range, as_dict, param
+from solver.framework import registry
+from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import LEN, BeltThreadParams, check_belt_params
 
 #: the file gm_check and gm_orbit --kappa-table read
@@ -107,7 +107,7 @@ def run_folders(p: KappaFitParams) -> list[Path]:
 
 def check(p: KappaFitParams) -> None:
     """--runs: readable belt runs and no simulation flag; otherwise the simulations' rules."""
-    from solver.params import given
+    from solver.framework.params import given
     if p.runs is None:
         check_belt_params(p)
         speeds(p)
@@ -116,7 +116,7 @@ def check(p: KappaFitParams) -> None:
     if clash:
         raise ParameterError(f"--runs and --{clash[0].replace('_', '-')} are alternatives: with --runs the fit "
                              "reads existing belt folders (their thread is theirs)")
-    from solver.kappa import read_belt_run
+    from solver.studies.kappa import read_belt_run
     for q in run_folders(p):
         try:
             read_belt_run(q)
@@ -129,9 +129,9 @@ def simulate(p: KappaFitParams, ctx: registry.RunContext) -> tuple[list[Path], l
     from tqdm import tqdm
 
     from solver.errors import SolveError
-    from solver.rod import belt_io
-    from solver.rod.belt import BeltOptions
     from solver.rod.parameters import disc_from, thread_from
+    from solver.rod.scenes import belt_io
+    from solver.rod.scenes.belt import BeltOptions
 
     th, record = thread_from(p)
     ref = belt_io.prepare(th, disc_from(p), ctx.petsc_options)
@@ -165,7 +165,7 @@ def simulate(p: KappaFitParams, ctx: registry.RunContext) -> tuple[list[Path], l
 
 def run(p: KappaFitParams, ctx: registry.RunContext) -> dict:
     """Fit the runs of ``--runs`` (or of the simulations) and write the results."""
-    from solver.kappa import fit_folders
+    from solver.studies.kappa import fit_folders
     t0 = time.perf_counter()
     warnings = []
     if p.runs is None:
@@ -181,9 +181,9 @@ def run(p: KappaFitParams, ctx: registry.RunContext) -> dict:
 
 
 def write_results(out: Path, fit, p: KappaFitParams, wall: float) -> dict:
-    """Write the files of a :class:`solver.kappa.KappaFit` into ``out``; returns the summary."""
-    from solver.kappa import SEED_B, seed_form
-    from solver.results import write_columns, write_json
+    """Write the files of a :class:`solver.studies.kappa.KappaFit` into ``out``; returns the summary."""
+    from solver.framework.results import write_columns, write_json
+    from solver.studies.kappa import SEED_B, seed_form
     sm, f, tab = fit.samples, fit.fit, fit.table
     runs = fit.runs
     vr = np.array([runs[j].V_over_U_c for j in sm.run])

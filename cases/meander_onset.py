@@ -2,8 +2,8 @@
 
 The quasi-static (inertia-free) dynamics of the thread (the shape moves with the velocity
 field that the balances fix at each instant), linearised about the steady dragged thread
-of :mod:`solver.rod.dragged`, is the generalised eigenproblem A phi = lambda B phi of
-:mod:`solver.rod.stability` (derivation in its docstring), solved with SLEPc
+of :mod:`solver.rod.scenes.dragged`, is the generalised eigenproblem A phi = lambda B phi of
+:mod:`solver.rod.scenes.stability` (derivation in its docstring), solved with SLEPc
 (Krylov-Schur, shift-and-invert, MUMPS) separately for the out-of-plane (meandering) and
 in-plane perturbations, which the y -> -y symmetry decouples.
 
@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
-from solver.params import as_dict, param
-from solver.results import write_columns, write_csv, write_json
+from solver.framework import registry
+from solver.framework.params import as_dict, param
+from solver.framework.results import write_columns, write_csv, write_json
 from solver.rod.parameters import (
     H_RANGE,
     LEN,
@@ -65,13 +65,13 @@ def cost(p: MeanderOnsetParams) -> float:
 
 def run(p: MeanderOnsetParams, ctx: registry.RunContext) -> dict:
     """Steady coiling for U_c and Omega_c, the V scan, V_c, and the spectrum and mode at V_c."""
-    from solver.rod.onset import compute_onset, time_check
-    from solver.rod.stability import MeanderStability
+    from solver.rod.scenes.onset import compute_onset, time_check
+    from solver.rod.scenes.stability import MeanderStability
 
     th, record = thread_from(p)
     disc = disc_from(p)
     t0 = time.perf_counter()
-    from solver.rod.steady import solve_steady
+    from solver.rod.scenes.steady import solve_steady
     _, sres = solve_steady(th, disc, ctx.petsc_options)
     U_c, Om_c = sres.U_c, sres.Omega_c
     t_coil = time.perf_counter() - t0

@@ -6,7 +6,7 @@ V_c, omega_c of :mod:`cases.meander_onset` at the same a0, U0. The seed's Fig. 1
 as the dashed line that bounds the straight pattern (V >= V_c); the collapse V_c/U_c tests
 its claim V_c = U_c.
 
-Parallel runs. The heights are independent items of :func:`solver.parallel.run_items`:
+Parallel runs. The heights are independent items of :func:`solver.framework.parallel.run_items`:
 
 * ``--workers N``: N local processes (spawn start method), each with its own meshes;
 * ``mpirun -n K python -m solver.case onset_map ...``: the heights are dealt round-robin
@@ -35,10 +35,10 @@ from typing import ClassVar
 import numpy as np
 
 from postprocess import plot_folder
-from solver import parallel, registry
 from solver.errors import SolveError
-from solver.params import Range, as_dict, param
-from solver.results import write_csv, write_json
+from solver.framework import parallel, registry
+from solver.framework.params import Range, as_dict, param
+from solver.framework.results import write_csv, write_json
 from solver.rod.parameters import (
     H_RANGE,
     LEN,
@@ -91,13 +91,13 @@ def compute_height(H: float, cache: dict, params: dict, petsc_options: dict | No
     """One row of the map: U_c, Omega_c, R_c of steady coiling and the onset V_c, omega_c at height H.
 
     ``cache`` keeps the steady-coiling and stability problems of this process for its next
-    height (see :func:`solver.parallel.run_items`).
+    height (see :func:`solver.framework.parallel.run_items`).
     """
-    from solver.rod import exact
-    from solver.rod.onset import compute_onset
+    from solver.reference import exact
     from solver.rod.parameters import disc_from, thread_from
-    from solver.rod.stability import MeanderStability
-    from solver.rod.steady import SteadyCoiling, solve_robust
+    from solver.rod.scenes.onset import compute_onset
+    from solver.rod.scenes.stability import MeanderStability
+    from solver.rod.scenes.steady import SteadyCoiling, solve_robust
 
     pH = dataclasses.replace(OnsetMapParams(**params), H=float(H))
     th, _ = thread_from(pH)

@@ -2,9 +2,9 @@
 
 At each fall height of ``--H-min .. --H-max`` (``--H-points``, uniform) the belt is ramped up
 (the seed's protocol: increasing V, each speed starting from the last state; see
-:mod:`solver.rod.belt_sweep`) over ``--v-points`` speeds V/U_c from ``--v-min`` to
+:mod:`solver.studies.ramp`) over ``--v-points`` speeds V/U_c from ``--v-min`` to
 ``--v-max``, U_c(H) being the steady coiling speed at that height. The heights are
-independent items of :func:`solver.parallel.run_items`: ``--workers N`` local processes, or
+independent items of :func:`solver.framework.parallel.run_items`: ``--workers N`` local processes, or
 ``mpirun -n K`` ranks (any K); finished heights are kept in the resume folder, so an
 interrupted diagram continues where it stopped.
 
@@ -28,9 +28,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from solver import parallel, registry
 from solver.errors import SolveError
-from solver.params import ParameterError, Range, as_dict, param
+from solver.framework import parallel, registry
+from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import (
     H_RANGE,
     LEN,
@@ -86,10 +86,10 @@ def speeds(p: PhaseDiagramParams) -> np.ndarray:
 
 def compute_height(H: float, cache: dict, params: dict, petsc_options: dict | None = None) -> dict:
     """One height: the steady coil, then the belt ramped up over the speeds (rows of the diagram)."""
-    from solver.rod import belt_io
-    from solver.rod.belt import BeltOptions
-    from solver.rod.belt_sweep import run_ramp
     from solver.rod.parameters import disc_from, thread_from
+    from solver.rod.scenes import belt_io
+    from solver.rod.scenes.belt import BeltOptions
+    from solver.studies.ramp import run_ramp
 
     p = dataclasses.replace(PhaseDiagramParams(**params), H=float(H))
     th, _ = thread_from(p)
@@ -131,7 +131,7 @@ def boundaries(rows: list[dict]) -> dict:
 def run(p: PhaseDiagramParams, ctx: registry.RunContext) -> dict:
     """Distribute the heights, gather the rows, write the diagram (rank 0)."""
     from postprocess import plot_folder
-    from solver.results import write_csv, write_json
+    from solver.framework.results import write_csv, write_json
 
     Hs = np.linspace(p.H_min, p.H_max, p.H_points) if p.H_points > 1 else np.array([p.H_min])
     params = as_dict(p)

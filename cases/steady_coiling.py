@@ -6,9 +6,9 @@ rotation of the laid thread, u = 0 and omega = 0 at the contact, as in the discr
 rod code DVR; then |kappa(L)| = 1/R_c), or ``--contact moment_free`` (u = 0, M = 0). With
 ``--compare-contact`` the other model is solved too and the change in U_c is reported.
 
-Equations and boundary conditions: :mod:`solver.rod.steady`. Scaling: lengths in
+Equations and boundary conditions: :mod:`solver.rod.scenes.steady`. Scaling: lengths in
 (nu^2/g)^(1/3), speeds in (nu g)^(1/3), frequencies in (g^2/nu)^(1/3); SI inputs are
-converted by :mod:`solver.units`.
+converted by :mod:`solver.framework.units`.
 
 Writes ``summary.json``, ``params.json``, ``profile.csv``, ``thread.vtu``/``thread.xdmf``,
 ``thread.png`` (3D), ``coil.png`` (close-up of the coil) and ``radius_profile.png`` (a(z)).
@@ -20,9 +20,9 @@ import time
 from dataclasses import dataclass
 
 from postprocess import plot_folder
-from solver import registry
-from solver.params import as_dict, param
-from solver.results import write_json
+from solver.framework import registry
+from solver.framework.params import as_dict, param
+from solver.framework.results import write_json
 from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
 
 log = logging.getLogger(__name__)
@@ -52,9 +52,9 @@ def cost(p: SteadyCoilingParams) -> float:
 def run(p: SteadyCoilingParams, ctx: registry.RunContext) -> dict:
     """Solve, report and write the results folder."""
     from solver.errors import SolveError
-    from solver.rod import exact
+    from solver.reference import exact
     from solver.rod.output import write_profile, write_thread_fields
-    from solver.rod.steady import SteadyCoiling, other_contact, solve_robust
+    from solver.rod.scenes.steady import SteadyCoiling, other_contact, solve_robust
 
     th, record = thread_from(p)
     t0 = time.perf_counter()

@@ -5,7 +5,7 @@ speed U_c (m/s) of the steady coil at that height (FE rod, quasi-static, glued c
 V/U_c, and the pattern the geometrical model (seed eqs. 4-6) lays when the belt is brought
 up to V: its period (s), its wavelength along the belt and its width across it (m), with the
 other patterns that coexist at V (reached by slowing the belt down, or from other starts)
-and the hysteresis window. The chain and the scaling are in :mod:`solver.stitch`: lengths
+and the hysteresis window. The chain and the scaling are in :mod:`solver.studies.stitch`: lengths
 (nu^2/g)^(1/3), times (nu/g^2)^(1/3); the GM's lengths R_c and arc length U_c t.
 
 The thread is given as in the other rod cases: in SI (``--nu``, ``--H-si``, ``--a0-si``,
@@ -26,7 +26,7 @@ lays the W-pattern: past the alternating loops' fold it lands on the meanders (w
 of 0.01 it lands on the W-pattern: both attract there). Designing one then finds no
 setting, and ``stitch`` lists it among the coexisting patterns where it can occur.
 
-Thin ice (:func:`solver.stitch.thin_ice`): inertia (criterion U_c R_c^3/(nu a_c^2), and the
+Thin ice (:func:`solver.studies.stitch.thin_ice`): inertia (criterion U_c R_c^3/(nu a_c^2), and the
 coil re-solved with inertia at this height, ``--inertia-check``), surface tension (criterion
 gamma/(rho nu U_c); with ``--gamma-si`` the coil is also solved without it), a nozzle too
 close for a coil (no steady coil: exit 2 naming ``--H-si``; a coil under two thread radii
@@ -49,12 +49,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
 from solver.errors import SolveError
-from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, given, param
+from solver.framework import registry
+from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.rod.parameters import si_given
-from solver.stitch import DESIGN_PATTERNS
-from solver.stitch_params import StitchBase, check_base, pair, with_height
+from solver.studies.stitch import DESIGN_PATTERNS
+from solver.studies.stitch_params import StitchBase, check_base, pair, with_height
 
 log = logging.getLogger(__name__)
 
@@ -127,10 +127,10 @@ def cost(p: StitchParams) -> float:
 
 def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     """Predict (or design), write and report."""
+    from solver.framework.units import Scales
     from solver.gm.cli import law_from
     from solver.rod.parameters import disc_from, thread_from
-    from solver.stitch import GMTable
-    from solver.units import Scales
+    from solver.studies.stitch import GMTable
 
     t0 = time.perf_counter()
     H_rng = pair(p, "H_si_range", "m") if p.design_height else None
@@ -162,7 +162,7 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     out.update(params={**as_dict(p), **record}, law=table.law.describe(), scales=record.get("scales"),
                gm_intervals=table.intervals,
                timings_s={"gm_sweeps": t_gm, "total": time.perf_counter() - t0})
-    from solver.results import write_json
+    from solver.framework.results import write_json
     write_json(ctx.out / "params.json", {**as_dict(p), **record})
     summary = plot_folder(ctx.out, "stitch", out, draw=p.plots)
     _print(summary)
@@ -171,9 +171,9 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
 
 def _simulate(p, ctx, th, V, sc, pred: dict) -> dict:
     """The belt simulation at the predicted setting (40 P3 cells, from the coil): its pattern against the model's."""
-    from solver.rod import belt_io
-    from solver.rod.belt import BeltOptions
     from solver.rod.problem import Discretisation
+    from solver.rod.scenes import belt_io
+    from solver.rod.scenes.belt import BeltOptions
 
     t0 = time.perf_counter()
     ref = belt_io.prepare(th, Discretisation(n_cells=40, degree=3), ctx.petsc_options)
@@ -207,7 +207,7 @@ def _bar(ctx, total):
 
 
 def _coil(th, disc, ctx, where, sc):
-    from solver.stitch import solve_coil
+    from solver.studies.stitch import solve_coil
     try:
         return solve_coil(th, disc, ctx.petsc_options)[1]
     except SolveError as e:
@@ -220,7 +220,7 @@ def _coil(th, disc, ctx, where, sc):
 
 def _forward(p, ctx, th, coil, V, table, sc, disc) -> dict:
     """The prediction at one setting with its thin-ice checks; writes the tables."""
-    from solver.stitch import compare_terms, groups, predict, report, thin_ice
+    from solver.studies.stitch import compare_terms, groups, predict, report, thin_ice
 
     pred = predict(table, coil, V, p.multistart)
     out = report(pred, sc)
@@ -245,8 +245,8 @@ def _forward(p, ctx, th, coil, V, table, sc, disc) -> dict:
 
 def _design(p, ctx, th, table, sc, disc, H_rng, where) -> dict:
     """The inverse question: settings, the chosen one's forward prediction, design.csv."""
-    from solver.results import write_columns
-    from solver.stitch import coil_curve, design_speeds, wavelength_range
+    from solver.framework.results import write_columns
+    from solver.studies.stitch import coil_curve, design_speeds, wavelength_range
 
     target = p.wavelength_si / sc.length
     V_rng = pair(p, "V_si_range", "m/s")
@@ -335,8 +335,8 @@ def _design(p, ctx, th, table, sc, disc, H_rng, where) -> dict:
 
 def _write_tables(folder, table, pred, coil, sc, periods):
     """speeds.csv, trace.csv and orbit.csv of a prediction (SI lengths)."""
-    from solver.results import write_columns
-    from solver.stitch import trace_of
+    from solver.framework.results import write_columns
+    from solver.studies.stitch import trace_of
 
     _write_speeds(folder, table, coil, sc)
     ell = coil.R_c * sc.length
@@ -346,8 +346,8 @@ def _write_tables(folder, table, pred, coil, sc, periods):
 
 
 def _write_speeds(folder, table, coil, sc):
-    from solver.results import write_columns
-    from solver.stitch import stitch_si
+    from solver.framework.results import write_columns
+    from solver.studies.stitch import stitch_si
 
     cols = {"V_si": table.v * coil.U_c * sc.speed, "V_over_U_c": table.v}
     for which in ("up", "down"):

@@ -2,11 +2,11 @@
 
 ``stitch_map --nu 10 --Q-si 2e-9 --a0-si 5e-4 --H-si-range 0.01,0.06 --V-si-range 0,0.05``
 solves the steady coil (FE rod, quasi-static, glued contact) over ``--H-points`` heights by
-natural continuation from the top down (:func:`solver.stitch.coil_curve`), runs the
+natural continuation from the top down (:func:`solver.studies.stitch.coil_curve`), runs the
 geometrical model's up and down sweeps once on ``--gm-points`` values of v = V/U_c
-(:class:`solver.stitch.GMTable`), and then reads each map point off them: v = V/U_c(H) is
+(:class:`solver.studies.stitch.GMTable`), and then reads each map point off them: v = V/U_c(H) is
 looked up in the up sweep (the pattern a belt brought up to speed lays), its period and
-width interpolated within the pattern's run, and converted to SI (:func:`solver.stitch.stitch_si`).
+width interpolated within the pattern's run, and converted to SI (:func:`solver.studies.stitch.stitch_si`).
 The pattern boundaries are thus U_c(H) times the sweep's, resolved to half the sweep's step
 in v and to the map's grid in V. Where the down sweep lays another pattern, both coexist
 (hysteresis): ``coexisting_pattern`` names it.
@@ -15,7 +15,7 @@ The thread is given as in ``stitch`` (SI, or dimensionless with ``--nu``); the d
 the project's default thread with nu = 1e-2 m^2/s over 8..30 mm and 0..50 mm/s.
 
 Heights below the lowest coil found are ``no_coil`` (the nozzle too close for a coil).
-Thin ice over the map (:mod:`solver.stitch`): the inertia criterion U_c R_c^3/(nu a_c^2)
+Thin ice over the map (:mod:`solver.studies.stitch`): the inertia criterion U_c R_c^3/(nu a_c^2)
 along U_c(H) (``inertia_height_si``: the height above which it exceeds its threshold), the
 surface-tension criterion, the coils under two thread radii wide, and the GM's fit height.
 Run ``stitch`` at one setting for the FE comparisons with inertia and surface tension.
@@ -33,10 +33,10 @@ from typing import ClassVar
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
 from solver.errors import SolveError
-from solver.params import NONNEGATIVE, POSITIVE, Range, as_dict, param
-from solver.stitch_params import NOT_USED, NOT_USED_WHY, StitchBase, check_base, pair
+from solver.framework import registry
+from solver.framework.params import NONNEGATIVE, POSITIVE, Range, as_dict, param
+from solver.studies.stitch_params import NOT_USED, NOT_USED_WHY, StitchBase, check_base, pair
 
 
 @dataclass(frozen=True)
@@ -70,11 +70,11 @@ def cost(p: StitchMapParams) -> float:
 
 def run(p: StitchMapParams, ctx: registry.RunContext) -> dict:
     """U_c(H) by continuation, the GM sweeps once, then a lookup per map point."""
+    from solver.framework.results import write_columns, write_json
+    from solver.framework.units import Scales
     from solver.gm.cli import law_from
-    from solver.results import write_columns, write_json
     from solver.rod.parameters import disc_from, thread_from
-    from solver.stitch import GMTable, coil_curve, groups, inertia_ratio, stitch_si, thin_ice
-    from solver.units import Scales
+    from solver.studies.stitch import GMTable, coil_curve, groups, inertia_ratio, stitch_si, thin_ice
 
     t0 = time.perf_counter()
     th, record = thread_from(p)
@@ -140,7 +140,7 @@ def run(p: StitchMapParams, ctx: registry.RunContext) -> dict:
 
 def _summary(p, curve, table, pats, ratio, H_si, sc, th, record, thin_ice, groups) -> dict:
     """Pattern counts, boundaries and the thin-ice warnings over the map."""
-    from solver.stitch import INERTIA_RATIO_WARN, SLENDER_WARN
+    from solver.studies.stitch import INERTIA_RATIO_WARN, SLENDER_WARN
 
     names, counts = np.unique(pats, return_counts=True)
     warns = []

@@ -24,10 +24,10 @@ from typing import ClassVar
 import numpy as np
 
 from postprocess import plot_folder
-from solver import registry
 from solver.errors import SolveError
-from solver.params import POSITIVE, ParameterError, Range, as_dict, given, param
-from solver.results import write_csv, write_json
+from solver.framework import registry
+from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, given, param
+from solver.framework.results import write_csv, write_json
 from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
 
 COLUMNS = ["H", "Omega_c", "R_c", "U_c", "L", "free_fall_speed", "a_contact", "kappa_contact",
@@ -65,7 +65,7 @@ def cost(p: UcCurveParams) -> float:
 
 
 def _row(H, r, U0):
-    from solver.rod.exact import free_fall_speed
+    from solver.reference.exact import free_fall_speed
     return [H, r.Omega_c, r.R_c, r.U_c, r.L, free_fall_speed(H, U0), r.a_contact, r.kappa_contact,
             r.newton_iterations, r.power_balance.get("relative_error", float("nan"))]
 
@@ -122,8 +122,8 @@ def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
     """Sweep H, write the curve."""
     from tqdm import tqdm
 
-    from solver.continuation import Arclength, ArclengthOptions, natural_step
-    from solver.rod.steady import SteadyCoiling, solve_robust
+    from solver.numerics.continuation import Arclength, ArclengthOptions, natural_step
+    from solver.rod.scenes.steady import SteadyCoiling, solve_robust
 
     th, record = thread_from(p)
     th = th.with_(H=p.H_min)

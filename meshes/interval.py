@@ -67,7 +67,7 @@ def interval_mesh(nodes: np.ndarray, comm=None):
     from dolfinx import mesh as dmesh
     from mpi4py import MPI
 
-    from solver.fem_compat import element
+    from solver.numerics.fem_compat import element
 
     comm = MPI.COMM_SELF if comm is None else comm
     nodes = np.asarray(nodes, dtype=np.float64)

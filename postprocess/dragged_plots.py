@@ -19,7 +19,7 @@ import numpy as np
 
 from postprocess.figures import FREQ, LEN, SPEED, axes_style, load, pyplot, round_125, save, thread_inputs
 from postprocess.rod_plots import radius_panel
-from solver.results import read_csv
+from solver.framework.results import read_csv
 
 FORCE = "rho nu^2"
 BELT = "saddlebrown"

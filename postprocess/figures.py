@@ -39,7 +39,7 @@ def summary(folder: Path) -> dict:
 
 def load(folder: Path, *tables: str):
     """The folder (as a Path), its summary.json, then each CSV table named (paths in the folder)."""
-    from solver.results import read_csv
+    from solver.framework.results import read_csv
     folder = Path(folder)
     return (folder, summary(folder), *(read_csv(folder / t) for t in tables))
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from postprocess.figures import summary as read_summary
-from solver.results import write_json
+from solver.framework.results import write_json
 
 log = logging.getLogger(__name__)
 

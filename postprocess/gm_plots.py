@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from postprocess.figures import load, pyplot, save
-from solver.results import read_csv
+from solver.framework.results import read_csv
 
 COLORS = dict(steady_coiling="#b2182b", translated_coiling="#d6604d", alternating_loops="#1b7837",
               W_pattern="#e08214", meanders="#2166ac", straight="#777777",

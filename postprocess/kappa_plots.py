@@ -57,7 +57,7 @@ def plot_collapse(folder: Path) -> Path:
 def plot_samples(folder: Path) -> Path:
     """``samples_plane.png``: where the samples lie in (r, phi), over the table's departure from the seed law."""
     folder, summ, sm, tab = load(folder, "samples.csv", "kappa_table.csv")
-    from solver.kappa import seed_form
+    from solver.studies.kappa import seed_form
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 5.2))
     rs, ps = np.unique(tab["r"]), np.unique(tab["phi"])

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from postprocess.figures import LEN, SPEED, load, thread_inputs
-from solver.results import read_csv
+from solver.framework.results import read_csv
 
 
 @dataclass

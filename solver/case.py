@@ -7,7 +7,7 @@ Examples::
     python -m solver.case steady_coiling --H 1.0 --out out/h1 -snes_monitor
 
 Every parameter of a case is a ``--name value`` flag generated from the case's parameter
-dataclass (see :mod:`solver.params`); lists of numbers are written ``0.3,0.6``.
+dataclass (see :mod:`solver.framework.params`); lists of numbers are written ``0.3,0.6``.
 Single-dash options with an underscore (``-snes_rtol 1e-12``, ``-snes_monitor``) are passed
 to PETSc. Exit status: 0 on success; 2 on bad input, on a results folder that may not be
 written, or on a solve that failed (one line on stderr, no traceback, no results folder
@@ -19,7 +19,7 @@ which takes the same clean path.
 
 Results folder (``--out``, default ``out/<case>``): an existing results folder of the same
 case is replaced; anything else is refused unless ``--overwrite`` is given (see
-:mod:`solver.results`). Two runs into one folder at the same time: the second is refused.
+:mod:`solver.framework.results`). Two runs into one folder at the same time: the second is refused.
 Under ``mpirun`` only rank 0 writes the folder and prints.
 """
 from __future__ import annotations
@@ -35,10 +35,10 @@ import sys
 import time
 from pathlib import Path
 
-from solver import parallel, registry
-from solver import params as P
 from solver.errors import ParameterError, SolveError
-from solver.results import OutputError, ResultsFolder, check_destination
+from solver.framework import parallel, registry
+from solver.framework import params as P
+from solver.framework.results import OutputError, ResultsFolder, check_destination
 
 _PETSC_OPT = re.compile(r"^-[A-Za-z][A-Za-z0-9]*_[A-Za-z0-9_]*$")
 _NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")

@@ -1,7 +1,9 @@
 """Exceptions that the command line turns into a one-line message and exit status 2."""
 from __future__ import annotations
 
-from solver.params import ParameterError  # noqa: F401  (re-exported)
+
+class ParameterError(ValueError):
+    """A parameter value outside its valid range, or of the wrong type."""
 
 
 class SolveError(RuntimeError):

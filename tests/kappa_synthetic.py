@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.framework.results import MARKER, write_columns, write_json
 from solver.gm.analysis import sweep
 from solver.gm.curvature import seed_law
 from solver.gm.model import GM
 from solver.gm.orbits import flow
-from solver.results import MARKER, write_columns, write_json
 
 #: the steady-coiling scales of the synthetic thread (rod units)
 R_C, U_C = 0.25, 0.8
@@ -71,8 +71,8 @@ def noise(t, sigma: float, tau: float, rng) -> np.ndarray:
 
 
 def belt_run(v: float, h: dict, kappa=None):
-    """A :class:`solver.kappa.BeltRun` in memory from a GM history (``kappa``: replaces h's, units 1/R_c)."""
-    from solver.kappa import BeltRun
+    """A :class:`solver.studies.kappa.BeltRun` in memory from a GM history (``kappa``: replaces h's, units 1/R_c)."""
+    from solver.studies.kappa import BeltRun
     t = h["s"] * R_C / U_C
     k = h["kappa"] if kappa is None else kappa
     return BeltRun(v, R_C, U_C, U_C / R_C, "translated_coiling", h["T"] * R_C / U_C, float(t[0]), dict(THREAD),

@@ -1,4 +1,4 @@
-"""Tests of the thread on a moving belt followed in time (solver/rod/belt.py, cases/belt.py).
+"""Tests of the thread on a moving belt followed in time (solver/rod/scenes/belt.py, cases/belt.py).
 
 Physics checked: the V = 0 run settles onto the steady coil (frequency, radius, speed) with a
 time error that converges at the integrator's order; above the onset the perturbed dragged
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from helpers import error_lines, fitted_order, run_case
 
-from solver.rod import belt_io
-from solver.rod.belt import BeltOptions
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
+from solver.rod.scenes import belt_io
+from solver.rod.scenes.belt import BeltOptions
 
 TH1 = Thread(H=1.0, a0=0.05, U0=0.05)
 
@@ -76,8 +76,8 @@ def test_still_belt_settles_onto_steady_coiling_at_the_integrators_order(coil20)
 
 def _dragged_run(factor: float, periods: float, tol: float = 1e-9, perturbation: float = 1e-2):
     """A run from the perturbed dragged thread at ``factor`` V_c (H = 0.8, 24 P3 cells), and the eigenvalue there."""
-    from solver.rod.dragged import solve_dragged
-    from solver.rod.stability import MeanderStability
+    from solver.rod.scenes.dragged import solve_dragged
+    from solver.rod.scenes.stability import MeanderStability
 
     th = Thread(H=0.8, a0=0.03, U0=0.003)
     disc = Discretisation(n_cells=24, degree=3)

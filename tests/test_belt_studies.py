@@ -1,5 +1,5 @@
 """Tests of the studies made of belt runs: belt_ramp (hysteresis) and phase_diagram (cases/belt_ramp.py,
-cases/phase_diagram.py, solver/rod/belt_sweep.py).
+cases/phase_diagram.py, solver/studies/ramp.py).
 
 Small meshes and short waits: these check that a ramp names the patterns as independent runs
 do, that the intervals are in gm_sweep's format, and that the diagram is the same serial,
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from helpers import mpirun, run_case, terminate_when
 
-from solver.results import read_csv
-from solver.rod.belt_sweep import intervals, schedule
+from solver.framework.results import read_csv
+from solver.studies.ramp import intervals, schedule
 
 
 def test_schedule_and_intervals_in_gm_sweep_format():

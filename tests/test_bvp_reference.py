@@ -1,4 +1,4 @@
-"""Tests of the solve_bvp reference solver for steady coiling (solver.rod.bvp_reference).
+"""Tests of the solve_bvp reference solver for steady coiling (solver.reference.bvp_reference).
 
 Layers: hand-written Jacobians against central differences; exact relations every steady
 coil must satisfy (no-slip speed, contact curvature, the axial-moment invariant, the power
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from solver.errors import SolveError
-from solver.rod import bvp_reference as br
+from solver.reference import bvp_reference as br
 from solver.rod.model import Thread
 
 DEFAULT = br.REFERENCE_THREAD

@@ -74,7 +74,7 @@ def test_steady_coiling_smoke(tmp_path):
 
 def test_si_input_matches_dimensionless(tmp_path):
     """nu = 1e-2 m^2/s, g = 9.81: l = 2.1687 cm; the SI thread equals the dimensionless one."""
-    from solver.units import Scales
+    from solver.framework.units import Scales
     sc = Scales(1e-2, 9.81)
     H, a0, U0 = 0.8, 0.03, 0.003
     Q = 3.141592653589793 * a0**2 * U0
@@ -92,10 +92,10 @@ def test_uc_curve_smoke_and_resume(tmp_path, monkeypatch):
     import numpy as np
 
     import cases.uc_curve as uc
-    import solver.continuation as cont
-    from solver import registry
+    import solver.numerics.continuation as cont
     from solver.case import parse_case_args
-    from solver.results import ResultsFolder, read_csv
+    from solver.framework import registry
+    from solver.framework.results import ResultsFolder, read_csv
 
     registry.discover()
     spec = registry.get("uc_curve")

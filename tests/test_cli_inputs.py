@@ -15,10 +15,10 @@ import re
 import pytest
 from helpers import error_lines, run_case
 
-from solver import params as P
-from solver import registry
 from solver.case import estimate_warning, parse_case_args
 from solver.errors import ParameterError
+from solver.framework import params as P
+from solver.framework import registry
 
 registry.discover()
 CASES = registry.names()
@@ -132,8 +132,8 @@ def test_contradictory_inputs_name_both_flags(tmp_path, case, args, needles):
 
 def test_consistent_inputs_are_accepted_and_used(tmp_path):
     """SI with --gamma-si assembles surface tension; --nu alone records the SI equivalents; --Q sets U0."""
+    from solver.framework.units import Scales
     from solver.rod.parameters import thread_from
-    from solver.units import Scales
     spec = registry.get("steady_coiling")
     out = ["--out", str(tmp_path / "r")]
     prm, _, _ = parse_case_args(spec, [*SI, "--gamma-si", "0.02", "--rho", "1200", *out])

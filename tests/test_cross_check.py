@@ -9,9 +9,9 @@ the FE at 1e-9 discretisation error the measured agreement is about 1e-7.
 import numpy as np
 import pytest
 
-from solver.rod import bvp_reference as ref
+from solver.reference import bvp_reference as ref
 from solver.rod.model import Thread
-from solver.rod.steady import Discretisation, solve_steady
+from solver.rod.scenes.steady import Discretisation, solve_steady
 
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
 
@@ -43,7 +43,7 @@ def test_fe_agrees_with_solve_bvp(H):
 def test_optional_terms_and_contact_agree_with_solve_bvp(change):
     """Inertia, surface tension and the moment-free contact: the two codes implement each
     term independently (UFL forms vs numpy right-hand sides); Omega_c, R_c, L to 1e-5."""
-    from solver.rod.steady import SteadyCoiling, solve_robust
+    from solver.rod.scenes.steady import SteadyCoiling, solve_robust
     th = TH.with_(**change)
     prob = SteadyCoiling(th, Discretisation(n_cells=120, degree=3))
     fe, _ = solve_robust(prob)

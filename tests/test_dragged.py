@@ -1,4 +1,4 @@
-"""Tests of the steady dragged thread (solver.rod.dragged, cases/dragged_thread.py)."""
+"""Tests of the steady dragged thread (solver.rod.scenes.dragged, cases/dragged_thread.py)."""
 from __future__ import annotations
 
 import json
@@ -10,10 +10,10 @@ import pytest
 from helpers import fitted_order, run_case
 
 from solver.errors import SolveError
-from solver.rod import exact
-from solver.rod.dragged import STATE, DraggedThread, StretchingCatenary, solve_dragged
+from solver.reference import exact
 from solver.rod.model import Thread
-from solver.rod.steady import Discretisation
+from solver.rod.scenes.dragged import STATE, DraggedThread, StretchingCatenary, solve_dragged
+from solver.rod.scenes.steady import Discretisation
 
 ROOT = Path(__file__).resolve().parents[1]
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
@@ -215,7 +215,7 @@ def test_cli_smoke(tmp_path):
 
 def test_arclength_branch_points_are_steady_solutions():
     """Every pseudo-arclength point solves the fixed-V problem at its V (same contact, same L)."""
-    from solver.rod.dragged import branch
+    from solver.rod.scenes.dragged import branch
     disc = Discretisation(20, 3, 8.0, 0.15)
     pts = branch(TH, 0.1, 0.03, disc, ds_max=0.1)
     V = np.array([p.result.V for p in pts])

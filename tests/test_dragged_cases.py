@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import mpirun, run_case
 
-from solver.results import read_csv
+from solver.framework.results import read_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

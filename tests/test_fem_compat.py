@@ -1,4 +1,4 @@
-"""The dolfinx version layer (solver.fem_compat): the same behaviour on dolfinx 0.5 and 0.9.
+"""The dolfinx version layer (solver.numerics.fem_compat): the same behaviour on dolfinx 0.5 and 0.9.
 
 Each test pins down one thing that is spelled differently in the two versions, with a value
 known in closed form, so a wrong mapping (a dropped ``alpha``, another Lagrange variant, a
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 ufl = pytest.importorskip("ufl")
-fc = pytest.importorskip("solver.fem_compat")
+fc = pytest.importorskip("solver.numerics.fem_compat")
 from dolfinx import fem  # noqa: E402
 from dolfinx import mesh as dmesh  # noqa: E402
 from petsc4py import PETSc  # noqa: E402
@@ -203,8 +203,8 @@ def _decay():
 
 
 def test_an_interrupt_during_a_newton_solve_or_a_time_step_is_not_a_solve_failure():
-    from solver.snes import SNESSolver
-    from solver.timestepping import TSIntegrator
+    from solver.numerics.snes import SNESSolver
+    from solver.numerics.timestepping import TSIntegrator
     u, ut, v = _decay()
     F = (u - 1.0) * v * ufl.dx
     s = SNESSolver(fem.form(F), fem.form(ufl.derivative(F, u)), u, [])

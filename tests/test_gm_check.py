@@ -8,10 +8,10 @@ import helpers
 import kappa_synthetic as ks
 import pytest
 
-from solver import registry
 from solver.case import parse_case_args
 from solver.errors import ParameterError
-from solver.results import MARKER, read_csv, write_json
+from solver.framework import registry
+from solver.framework.results import MARKER, read_csv, write_json
 
 registry.discover()
 

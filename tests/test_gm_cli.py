@@ -31,7 +31,7 @@ def test_gm_orbit_outputs(tmp_path):
     assert 3.0 < s["period_over_coil"] < 3.5
     for f in ("orbit.csv", "trace.csv", "orbit.png", "params.json"):
         assert (out / f).is_file()
-    from solver.results import read_csv
+    from solver.framework.results import read_csv
     orb = read_csv(out / "orbit.csv")
     # one period: the orbit closes on itself
     assert abs(orb["x"][-1] - orb["x"][0]) < 1e-9 and abs(orb["y"][-1] - orb["y"][0]) < 1e-9
@@ -96,7 +96,7 @@ def test_gm_orbit_with_a_table_law(tmp_path):
     law = seed_law()
     rr, pp = np.meshgrid(np.linspace(0.05, 2.5, 30), np.linspace(-math.pi, math.pi, 48, endpoint=False))
     tab = tmp_path / "kappa.csv"
-    from solver.results import write_columns
+    from solver.framework.results import write_columns
     write_columns(tab, dict(r=rr.ravel(), phi=pp.ravel(), kappa=law(rr, pp).ravel()))
     rc, so, se = run_case("gm_orbit", "--v", "0.2", "--kappa-table", str(tab), "--out", str(tmp_path / "t"),
                           "--no-plots")
@@ -134,7 +134,7 @@ def test_gm_bifurcation_outputs(tmp_path):
     for b in bifs:
         assert {"type", "v", "branch"} <= set(b)
         assert b["type"] in ("fold", "period_doubling", "torus", "symmetry_breaking")
-    from solver.results import read_csv
+    from solver.framework.results import read_csv
     br = read_csv(out / "branches.csv")
     for c in ("v", "period", "amplitude", "mu1_re", "mu2_re", "stable", "branch"):
         assert c in br
@@ -145,8 +145,8 @@ def test_gm_bifurcation_outputs(tmp_path):
 def test_gm_sweep_resumes_after_an_interruption(tmp_path, monkeypatch):
     import solver.gm.analysis as A
     from cases.gm_sweep import GMSweepParams, run
-    from solver.registry import RunContext
-    from solver.results import read_csv
+    from solver.framework.registry import RunContext
+    from solver.framework.results import read_csv
     p = GMSweepParams(points=15, plots=False)
     fresh = tmp_path / "fresh"
     fresh.mkdir()

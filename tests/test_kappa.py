@@ -1,4 +1,4 @@
-"""solver.kappa: the curvature of a sampled curve, the fit of the seed's b and its uncertainty, the table.
+"""solver.studies.kappa: the curvature of a sampled curve, the fit of the seed's b and its uncertainty, the table.
 
 Synthetic contact histories are translated-coiling orbits of the geometrical model (their
 curvature is the law itself), sampled on non-uniform meshes (tests/kappa_synthetic.py).
@@ -13,7 +13,16 @@ import pytest
 from helpers import fitted_order
 
 from solver.gm.curvature import seed_law
-from solver.kappa import TABLE_EXPONENTS, collapse, fit_b, fit_runs, samples_of, seed_form, table_law, trace_curvature
+from solver.studies.kappa import (
+    TABLE_EXPONENTS,
+    collapse,
+    fit_b,
+    fit_runs,
+    samples_of,
+    seed_form,
+    table_law,
+    trace_curvature,
+)
 
 B_TRUE = 0.715
 
@@ -206,8 +215,8 @@ def test_collapse_and_refusals(orbs):
 
 def test_table_of_the_seed_law_is_the_seed_law_to_its_interpolation_error(orbs, tmp_path):
     """The table of exact data, written and read back as gm_orbit --kappa-table reads it."""
+    from solver.framework.results import write_columns
     from solver.gm.cli import LawParams, law_from
-    from solver.results import write_columns
     sm = samples_of(_runs(orbs, np.random.default_rng(1)))
     tab = table_law(sm)
     # the projection onto the reader's basis (r^p, p = 1/2..7/2; sin n phi, n <= 12)

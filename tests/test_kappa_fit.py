@@ -9,10 +9,10 @@ import kappa_synthetic as ks
 import numpy as np
 import pytest
 
-from solver import registry
 from solver.case import parse_case_args
 from solver.errors import ParameterError
-from solver.results import read_csv, write_columns, write_json
+from solver.framework import registry
+from solver.framework.results import read_csv, write_columns, write_json
 
 PNG = b"\x89PNG\r\n\x1a\n"
 registry.discover()
@@ -92,7 +92,7 @@ def test_kappa_fit_noisy_runs(tmp_path, orbs):
 
 
 def test_a_trace_that_cannot_serve_is_reported_not_fatal(exact, tmp_path):
-    from solver.kappa import fit_folders
+    from solver.studies.kappa import fit_folders
     bad = tmp_path / "bad"
     shutil.copytree(exact[0][0], bad)
     tr = read_csv(bad / "trace.csv")

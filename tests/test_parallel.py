@@ -1,6 +1,6 @@
-"""The parallel sweep utility (solver.parallel) and onset_map under mpirun.
+"""The parallel sweep utility (solver.framework.parallel) and onset_map under mpirun.
 
-Serial and process runs of :func:`solver.parallel.run_items` in-process; an MPI job with
+Serial and process runs of :func:`solver.framework.parallel.run_items` in-process; an MPI job with
 more ranks than items; per-item resume after an interruption; onset_map with
 ``mpirun -n 3`` and 1 or 2 heights (the case that hung with a rank that had no work).
 """
@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from helpers import ENV, mpirun, run_case
 
-from solver import parallel
 from solver.errors import SolveError
-from solver.results import read_csv
+from solver.framework import parallel
+from solver.framework.results import read_csv
 
 
 def square(item, cache, offset=0.0):
@@ -80,7 +80,7 @@ def test_an_interrupted_sweep_resumes_per_item(tmp_path):
 
 MPI_SCRIPT = textwrap.dedent('''
     import json, sys
-    from solver import parallel
+    from solver.framework import parallel
 
     def work(item, cache):
         cache["n"] = cache.get("n", 0) + 1

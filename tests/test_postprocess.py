@@ -17,7 +17,7 @@ import pytest
 from postprocess import CASES, UnknownFolder, identify, plot_folder
 from postprocess.dragged_plots import heel_window, track_modes
 from postprocess.render import _reason, render_in_child
-from solver.results import write_columns, write_json
+from solver.framework.results import write_columns, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -1,6 +1,6 @@
 """Results folders: what --out may replace, the lock, leftovers of dead runs, permissions, signals.
 
-In-process tests of :mod:`solver.results` with a stand-in for a case's run (writing a few
+In-process tests of :mod:`solver.framework.results` with a stand-in for a case's run (writing a few
 files), then subprocess runs of real cases: refusals (exit 2, one line, nothing touched),
 two concurrent runs into one folder, an unwritable folder, and SIGINT/SIGTERM/SIGKILL
 followed by a rerun that resumes to the same numbers and leaves no stale folders; a run
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
 
-from solver.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
+from solver.framework.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
 
 
 def _write(folder: Path, case="steady_coiling", overwrite=False, files=("summary.json", "sub/profile.csv")):
@@ -105,7 +105,7 @@ def test_a_failed_run_leaves_the_old_folder_and_nothing_else(tmp_path):
 
 @pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
 def test_files_and_folders_honour_the_umask(tmp_path, mask):
-    from solver.results import write_csv, write_json
+    from solver.framework.results import write_csv, write_json
     old = os.umask(mask)
     try:
         with ResultsFolder(tmp_path / "r", "steady_coiling") as tmp:

@@ -1,4 +1,4 @@
-"""Tests of the meander stability (solver.rod.stability, cases/meander_onset.py)."""
+"""Tests of the meander stability (solver.rod.scenes.stability, cases/meander_onset.py)."""
 from __future__ import annotations
 
 import json
@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from helpers import fitted_order, run_case
 
-from solver.eigen import assemble_pencil, dense_spectrum, solve_pencil, sub_pencil
 from solver.errors import SolveError
-from solver.rod.belt import QuasiStaticStepper
+from solver.numerics.eigen import assemble_pencil, dense_spectrum, solve_pencil, sub_pencil
 from solver.rod.fem import FirstOrderBVP
 from solver.rod.model import Thread
-from solver.rod.onset import backward_euler_image, fit_rate, onset
 from solver.rod.problem import Discretisation
-from solver.rod.stability import MeanderStability
+from solver.rod.scenes.belt import QuasiStaticStepper
+from solver.rod.scenes.onset import backward_euler_image, fit_rate, onset
+from solver.rod.scenes.stability import MeanderStability
 
 ROOT = Path(__file__).resolve().parents[1]
 TH = Thread(H=0.8, a0=0.03, U0=0.003)

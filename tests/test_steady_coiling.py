@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from solver.errors import SolveError
-from solver.rod.exact import free_fall_speed
+from solver.reference.exact import free_fall_speed
 from solver.rod.model import Thread
-from solver.rod.steady import Discretisation, SteadyCoiling, solve_robust, solve_steady
+from solver.rod.scenes.steady import Discretisation, SteadyCoiling, solve_robust, solve_steady
 
 TH = Thread(H=0.8, a0=0.03, U0=0.003)
 
@@ -145,7 +145,7 @@ def test_terms_are_checked():
 
 def test_continuation_halves_steps_then_gives_up():
     """natural_step halves a failing step and reports where it stalled."""
-    from solver.continuation import natural_step
+    from solver.numerics.continuation import natural_step
     conv, _ = solve_steady(TH, Discretisation(20, 2))
     # two Newton iterations per step at most: the far target needs many halvings
     prob = SteadyCoiling(TH, Discretisation(20, 2), petsc_options={"snes_max_it": 2})
@@ -180,7 +180,7 @@ def test_every_accepted_solve_has_a_small_residual(default):
 
 def test_arclength_corrector_requires_a_small_residual():
     """A corrector step whose Newton update is small but whose residual is not is refused."""
-    from solver.continuation import Arclength, ArclengthOptions
+    from solver.numerics.continuation import Arclength, ArclengthOptions
     prob, _ = solve_steady(TH, Discretisation(20, 2))
     arc = Arclength(prob, ArclengthOptions(ds=0.02))
     arc.initial_tangent(1.0)
@@ -198,7 +198,7 @@ def test_inertial_coil_does_not_depend_on_the_mesh_and_lies_on_the_uc_curve_bran
     coil of the uc_curve --inertia branch continued from H = 0.5 (through its four folds).
     The moment-free contact compared on that same coil differs by a few per cent in U_c
     (measured +2.40 %; across coexisting coils it differed by +38 %)."""
-    from solver.continuation import Arclength, ArclengthOptions
+    from solver.numerics.continuation import Arclength, ArclengthOptions
     th = TH.with_(H=3.0, terms=TH.terms + ("inertia",))
     res = {}
     for n in (40, 80):
@@ -206,7 +206,7 @@ def test_inertial_coil_does_not_depend_on_the_mesh_and_lies_on_the_uc_curve_bran
         res[n], how = solve_robust(prob)
         assert how == "inertia homotopy"
     assert res[40].U_c == pytest.approx(res[80].U_c, rel=1e-4)     # discretisation error 4e-5 on 40 cells
-    from solver.rod.steady import other_contact
+    from solver.rod.scenes.steady import other_contact
     mf = other_contact(prob, "moment_free")
     assert 0.0 < (mf.U_c - res[80].U_c) / res[80].U_c < 0.05
     # the branch in H from H = 0.5 (unique coil there), pseudo-arclength to H = 3
@@ -228,8 +228,8 @@ def test_contact_comparison_is_on_one_coil_and_finds_the_moment_free_state_at_H_
     """At H = 0.3 the moment-free coil is not reached from the crude guess; continued from the
     glued coil in the contact blend it is, and it agrees with the independent solve_bvp
     reference (U_c = 0.010014 there)."""
-    from solver.rod import bvp_reference as ref
-    from solver.rod.steady import other_contact
+    from solver.reference import bvp_reference as ref
+    from solver.rod.scenes.steady import other_contact
     th = TH.with_(H=0.3)
     prob, glued = solve_steady(th, Discretisation(80, 3))
     mf = other_contact(prob, "moment_free")

@@ -1,4 +1,4 @@
-"""The SI stitch predictor (``stitch``, ``stitch_map``, :mod:`solver.stitch`): units, lookups, design, bad input.
+"""The SI stitch predictor (``stitch``, ``stitch_map``, :mod:`solver.studies.stitch`): units, lookups, design.
 
 Runs are kept cheap: 30 P3 cells (U_c to about 1e-8 against 160 cells), GM sweeps on 41
 or 101 values of v, no inertia check unless it is the point of the test.
@@ -18,9 +18,9 @@ CHEAP = ["--cells", "30", "--no-plots", "--no-progress"]
 
 def run_here(case, args, out):
     """Run a case in this process (the compiled forms and kernels are shared between tests)."""
-    from solver import registry
     from solver.case import parse_case_args
-    from solver.results import ResultsFolder
+    from solver.framework import registry
+    from solver.framework.results import ResultsFolder
 
     registry.discover()
     spec = registry.get(case)
@@ -33,7 +33,7 @@ def run_here(case, args, out):
 @pytest.fixture(scope="module")
 def table():
     from solver.gm.curvature import seed_law
-    from solver.stitch import GMTable
+    from solver.studies.stitch import GMTable
     return GMTable(seed_law(), 201)   # stitch's default grid, step 0.005
 
 
@@ -52,7 +52,7 @@ def test_si_prediction_is_the_dimensionless_one_converted_by_hand(tmp_path, flui
     from solver.gm.model import GM
     from solver.gm.orbits import find_orbit, orbit_trajectory
     from solver.rod.model import Thread
-    from solver.rod.steady import Discretisation, solve_steady
+    from solver.rod.scenes.steady import Discretisation, solve_steady
 
     nu, a0_si, Q_si, H_si, V_si = FLUIDS[fluid]
     s = run_here("stitch", ["--nu", nu, "--a0-si", a0_si, "--Q-si", Q_si, "--H-si", H_si, "--V-si", V_si,
@@ -182,7 +182,7 @@ def test_map_boundaries_agree_with_gm_sweep_through_uc_curve(tmp_path):
     U_c(H) it must overlap [V_j, V_j+1]: agreement to the map's grid step in V and the
     sweep's step in v. The sequence of patterns along each row must be that of the intervals.
     """
-    from solver.results import read_csv
+    from solver.framework.results import read_csv
 
     nu, a0, Q = 1e-2, 1.08e-3, 8.5e-8
     ell, speed = (nu**2 / G) ** (1 / 3), (nu * G) ** (1 / 3)
@@ -318,7 +318,7 @@ def test_stitch_smoke_with_checks_and_pictures(tmp_path):
     for f in ("trace.csv", "orbit.csv", "speeds.csv", "params.json"):
         assert (out / f).stat().st_size > 0, f
     fe = s["thin_ice"]["inertia"]["fe_with_inertia"]
-    # at H = 1 (a0 = 0.05, U0 = 0.05) inertia widens the coil by about 47 % (table in solver/stitch.py)
+    # at H = 1 (a0 = 0.05, U0 = 0.05) inertia widens the coil by about 47 % (table in solver/studies/stitch.py)
     assert 0.3 < fe["relative_change"]["R_c"] < 0.7
     assert any(w.startswith("inertia not negligible") for w in s["warnings"])
     assert any("surface tension not given" in w for w in s["warnings"])

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from meshes.interval import graded_nodes
-from solver.rod import exact
-from solver.rod.stretching import StretchingThread
+from solver.reference import exact
+from solver.rod.scenes.stretching import StretchingThread
 
 H, U0, A0 = 0.8, 0.003, 0.03
 

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from solver.framework.params import ParameterError, Range, param
 from solver.gm.curvature import SEED_B, CurvatureLaw, fit_table, seed_law
-from solver.params import ParameterError, Range, param
 
 OPEN_UNIT = Range(0.0, 1.0, True, True)
 
@@ -42,7 +42,7 @@ def law_from(p: LawParams) -> CurvatureLaw:
     if not path.is_file():
         raise ParameterError(f"--kappa-table: no such file {path}")
     try:
-        from solver.results import read_csv
+        from solver.framework.results import read_csv
         cols = read_csv(path)
         r, phi, k = (np.asarray(cols[c], float) for c in ("r", "phi", "kappa"))
     except (KeyError, ValueError, TypeError, StopIteration) as e:

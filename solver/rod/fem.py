@@ -45,7 +45,7 @@ class FirstOrderBVP:
         from dolfinx import mesh as dmesh
 
         from meshes.interval import interval_mesh
-        from solver.fem_compat import element, functionspace
+        from solver.numerics.fem_compat import element, functionspace
 
         if degree < 1:
             raise ValueError(f"element degree must be >= 1, got {degree}")
@@ -101,7 +101,7 @@ class FirstOrderBVP:
     @property
     def vec(self):
         """The PETSc vector of the unknowns (the live solution)."""
-        from solver.fem_compat import petsc_vec
+        from solver.numerics.fem_compat import petsc_vec
         return petsc_vec(self.u)
 
     def constant(self, value: float):
@@ -159,7 +159,7 @@ class FirstOrderBVP:
         """JIT-compile residual and Jacobian and set up the SNES solver."""
         from dolfinx import fem
 
-        from solver.snes import SNESSolver
+        from solver.numerics.snes import SNESSolver
 
         self.F_form = fem.form(self.F_ufl)
         self.J_form = fem.form(self.J_ufl)
@@ -233,7 +233,7 @@ class FirstOrderBVP:
 
         The cache keeps the UFL object alive, so its id cannot be reused by another one.
         """
-        from solver.fem_compat import Expression
+        from solver.numerics.fem_compat import Expression
         key = ("expr", id(e), m)
         hit = self._compiled.get(key)
         if hit is None:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.results import write_columns
+from solver.framework.results import write_columns
 
 
 def write_profile(out: Path, prof: dict, name: str = "profile") -> None:

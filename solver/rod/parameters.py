@@ -23,10 +23,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from solver import params as P
-from solver.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
+from solver.framework import params as P
+from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
+from solver.framework.units import Scales, to_dimensionless
 from solver.rod.model import CONTACT_MODELS, Thread
-from solver.units import Scales, to_dimensionless
 
 LEN = "(nu^2/g)^(1/3)"
 SPEED = "(nu g)^(1/3)"
@@ -124,7 +124,7 @@ def check_height_sweep(p, n_heights: int) -> None:
     """Cross-field rules of a sweep over --H-min..--H-max in parallel: ordered ends, --workers or mpirun."""
     if n_heights > 1 and not p.H_max > p.H_min:
         raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
-    from solver import parallel
+    from solver.framework import parallel
     ranks = parallel.world()[2]
     if ranks > 1 and "workers" in P.given(p):
         raise ParameterError(f"--workers and mpirun are alternatives: under mpirun each of the {ranks} ranks "
@@ -232,7 +232,7 @@ def thread_from(p, base_terms=("gravity", "stretching", "bending", "twist")) -> 
 
 
 def disc_from(p):
-    """The :class:`~solver.rod.steady.Discretisation` of the parameters."""
-    from solver.rod.steady import Discretisation
+    """The :class:`~solver.rod.scenes.steady.Discretisation` of the parameters."""
+    from solver.rod.problem import Discretisation
     return Discretisation(n_cells=int(p.cells), degree=int(p.degree), beta=p.grading, delta=p.grading_width,
                           beta0=p.grading_nozzle, delta0=p.grading_nozzle_width)

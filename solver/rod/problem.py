@@ -141,7 +141,7 @@ class RodProblem:
 
     def parameter(self, get: Callable[[], float], set_: Callable[[float], None],
                   accept: Callable | None = None) -> Parameter:
-        """A continuation adapter (:class:`solver.continuation.Continuable`) for one parameter."""
+        """A continuation adapter (:class:`solver.numerics.continuation.Continuable`) for one parameter."""
         return Parameter(self, get, set_, accept)
 
     # -- state -------------------------------------------------------------------------------

@@ -22,11 +22,11 @@ element of length :math:`\ell` and section :math:`A` keeps :math:`A\ell`, so
 obeys :math:`q_s = -A_t/Q`, :math:`q(0) = 0`. The force and moment balances and the
 constitutive laws are those of the steady problem with :math:`U\to W` and :math:`A = Q(1+q)/W`.
 
-**Unknowns and conditions.** The 16 fields of :mod:`solver.rod.dragged` with :math:`U`
+**Unknowns and conditions.** The 16 fields of :mod:`solver.rod.scenes.dragged` with :math:`U`
 read as :math:`W`, the free length :math:`L(t)` and :math:`q`: 18. Nozzle (11, strong):
 :math:`x = (0,0,H)`, :math:`d = -e_z`, :math:`W = U_0`, :math:`\omega = 0`, :math:`q = 0`.
 Belt (7): :math:`z(L) = 0`, no slip :math:`u(L) = W d + x_t = V e_x`, glued
-:math:`\omega(L) = 0`. The steady state is the one of :mod:`solver.rod.dragged` (with
+:math:`\omega(L) = 0`. The steady state is the one of :mod:`solver.rod.scenes.dragged` (with
 :math:`q = 0`). The tangency of the thread to the belt is not imposed: it follows from
 :math:`u_z(L) = 0` and :math:`z(L(t), t) = 0` (linearised:
 :math:`\lambda\,\delta z + V\delta d_z = 0` with :math:`\delta z = 0`).
@@ -46,9 +46,9 @@ many infinite eigenvalues; shift-and-invert (SLEPc, MUMPS) maps them to zero.
 This module builds that residual once, composing the rod core
 (:class:`solver.rod.problem.RodProblem`, lab frame with time derivatives and the flux
 field, the glued belt contact of :mod:`solver.rod.conditions`). With :math:`\dot y = 0`
-it is the steady dragged thread of :mod:`solver.rod.dragged` plus :math:`q = 0`. It is used
-by the linear stability (:mod:`solver.rod.stability`: the pencil at a steady state) and by
-the time-dependent belt scene (:mod:`solver.rod.belt`: time integration).
+it is the steady dragged thread of :mod:`solver.rod.scenes.dragged` plus :math:`q = 0`. It is used
+by the linear stability (:mod:`solver.rod.scenes.stability`: the pencil at a steady state) and by
+the time-dependent belt scene (:mod:`solver.rod.scenes.belt`: time integration).
 """
 from __future__ import annotations
 
@@ -73,7 +73,7 @@ ALLOWED_TERMS = ("gravity", "stretching", "bending", "twist", "surface_tension")
 #: laid volume (over Q, so in units of time) and the laid length, carried by rows
 #: :math:`\dot V_l = A(L)(W(L) - \dot L)/Q` and :math:`\dot L_l = W(L) - \dot L` (the laying
 #: speed). They do not feed back on the thread. The belt scene also switches the contact
-#: between two modes (the Constant ``stuck``, 0 or 1; see :mod:`solver.rod.belt`): laying,
+#: between two modes (the Constant ``stuck``, 0 or 1; see :mod:`solver.rod.scenes.belt`): laying,
 #: with the rows :math:`z(L) = 0` and :math:`d_z(L) = 0` (the tangency; together with the
 #: vertical no-slip it replaces, equivalent while material is laid, but regular when the
 #: laying speed vanishes), and stuck, with the rows :math:`\dot L = W(L)` (no material

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.errors import SolveError
-from solver.rod.stability import MeanderStability
+from solver.rod.scenes.stability import MeanderStability
 
 
 class QuasiStaticStepper:
@@ -35,7 +35,7 @@ class QuasiStaticStepper:
         import ufl
         from dolfinx import fem
 
-        from solver.snes import SNESSolver
+        from solver.numerics.snes import SNESSolver
 
         self.stab = stab
         b = stab.bvp
@@ -297,7 +297,7 @@ class BeltSimulation:
     glued belt contact :math:`z = 0`, :math:`u = Ve_x`, :math:`\omega = 0` at :math:`s = L(t)`,
     the contact position free), with the laid volume and length integrated alongside
     (:data:`~solver.rod.quasistatic.LAID`). Time integration: PETSc TS BDF with local error
-    control (:class:`solver.timestepping.TSIntegrator`); the forces, moments and rates are
+    control (:class:`solver.numerics.timestepping.TSIntegrator`); the forces, moments and rates are
     algebraic unknowns and are left out of the error norm.
 
     **Contact complementarity.** The thread must stay above the belt, :math:`z(s) \ge 0`. The
@@ -336,16 +336,16 @@ class BeltSimulation:
         thread: the thread (gravity, stretching, bending, twist; surface tension allowed).
         disc: mesh and element.
         V: belt speed.
-        coil: steady coiling of the same thread (a :class:`~solver.rod.steady.SteadyResult`):
+        coil: steady coiling of the same thread (a :class:`~solver.rod.scenes.steady.SteadyResult`):
             its Omega_c, R_c, U_c set the scales and the pattern names.
         options: numerical settings.
         petsc_options: PETSc options for TS/SNES (e.g. ``{"ts_bdf_order": 3}``).
     """
 
     def __init__(self, thread, disc, V: float, coil, options: BeltOptions | None = None, petsc_options=None):
+        from solver.numerics.timestepping import TSIntegrator
         from solver.rod.fem import NodalInterpolant
         from solver.rod.quasistatic import QuasiStaticRod
-        from solver.timestepping import TSIntegrator
 
         self.opt = options or BeltOptions()
         self.V = float(V)

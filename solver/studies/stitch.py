@@ -4,10 +4,10 @@ The chain, for a Newtonian fluid of kinematic viscosity :math:`\nu` under gravit
 fed at the flow rate :math:`Q` from a nozzle of radius :math:`a_0` at the height :math:`H^*`
 above a belt moving at :math:`V^*`:
 
-1. SI to dimensionless (physics notes, section 1; :mod:`solver.units`): lengths in
+1. SI to dimensionless (physics notes, section 1; :mod:`solver.framework.units`): lengths in
    :math:`\ell = (\nu^2/g)^{1/3}`, times in :math:`\tau = (\nu/g^2)^{1/3}`,
    :math:`H = H^*/\ell`, :math:`V = V^*\tau/\ell`.
-2. Steady coiling on a fixed plate, by the FE rod (:mod:`solver.rod.steady`; quasi-static,
+2. Steady coiling on a fixed plate, by the FE rod (:mod:`solver.rod.scenes.steady`; quasi-static,
    glued contact): :math:`U_c, R_c, \Omega_c` at one height, or :math:`U_c(H)` over a grid of
    heights by natural continuation (:func:`coil_curve`).
 3. The geometrical model (seed eqs. 4-6, :mod:`solver.gm`) at :math:`v = V/U_c`. Its lengths
@@ -87,7 +87,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from solver.errors import SolveError
-from solver.units import Scales
+from solver.framework.units import Scales
 
 log = logging.getLogger(__name__)
 
@@ -128,7 +128,7 @@ class Coil:
 
     @classmethod
     def of(cls, H: float, res) -> Coil:
-        """The coil of a :class:`~solver.rod.steady.SteadyResult` at height ``H``."""
+        """The coil of a :class:`~solver.rod.scenes.steady.SteadyResult` at height ``H``."""
         return cls(float(H), res.U_c, res.R_c, res.Omega_c, res.L, res.a_contact)
 
     def si(self, sc: Scales) -> dict:
@@ -514,7 +514,7 @@ def solve_coil(thread, disc, petsc_options=None) -> tuple[object, Coil]:
     Raises:
         SolveError: no steady coil found (the message says so and names H).
     """
-    from solver.rod.steady import SteadyCoiling, solve_robust
+    from solver.rod.scenes.steady import SteadyCoiling, solve_robust
 
     prob = SteadyCoiling(thread, disc, petsc_options)
     res, _ = solve_robust(prob)
@@ -563,7 +563,7 @@ def coil_curve(thread, disc, heights: Sequence[float], petsc_options=None,
     """U_c(H), R_c(H), ... over increasing ``heights`` by natural continuation, from the top down.
 
     The top height is solved without an initial guess, then each lower one starts from the
-    secant prediction of the two above (:func:`solver.continuation.natural_step`). Going
+    secant prediction of the two above (:func:`solver.numerics.continuation.natural_step`). Going
     down, the coil shrinks until the branch folds back (no coil below): the first height
     whose coil is narrower than the thread (:func:`coil_exists`) or whose step fails even
     when halved twice ends the curve, and it and all lower heights get None.
@@ -571,7 +571,7 @@ def coil_curve(thread, disc, heights: Sequence[float], petsc_options=None,
     Raises:
         SolveError: no coil even at the top height.
     """
-    from solver.continuation import natural_step
+    from solver.numerics.continuation import natural_step
 
     H = np.asarray(heights, float)
     coils: list = [None] * H.size

@@ -1,7 +1,7 @@
 r"""Reference solver for steady coiling: the rod equations as a two-point BVP for ``solve_bvp``.
 
 This module is the independent cross-check of the finite-element solver
-(:mod:`solver.rod.steady`): it solves the same strong form with scipy's collocation
+(:mod:`solver.rod.scenes.steady`): it solves the same strong form with scipy's collocation
 solver, sharing only the parameter object :class:`solver.rod.model.Thread`.
 
 Equations (units :math:`\nu = g = \rho = 1`; frame rotating at :math:`\Omega e_z` about the
@@ -763,7 +763,7 @@ def continue_in_H(thread: Thread, H_values, start=None, tol: float = 1e-6, nodes
 
 
 # ---------------------------------------------------------------------------------------
-# the numbers of docs/bvp_reference.md: ``python -m solver.rod.bvp_reference``
+# the numbers of docs/bvp_reference.md: ``python -m solver.reference.bvp_reference``
 
 def _timed(f, repeat=3):
     best, out = math.inf, None

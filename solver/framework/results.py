@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.params import ParameterError
+from solver.framework.params import ParameterError
 
 #: The marker file of a finished results folder (JSON: case, files).
 MARKER = ".threads-results.json"
@@ -50,7 +50,7 @@ MARKER = ".threads-results.json"
 #: to be a results folder (a guard against walking a whole disk).
 _MAX_ENTRIES = 20000
 
-_ROOT = Path(__file__).resolve().parents[1]
+_ROOT = Path(__file__).resolve().parents[2]
 
 
 class OutputError(ParameterError):

@@ -27,7 +27,7 @@ def assemble_pencil(F, u, ut, bcs):
     import ufl
     from dolfinx import fem
 
-    from solver.fem_compat import petsc as fpetsc
+    from solver.numerics.fem_compat import petsc as fpetsc
 
     V = u.function_space
     du = ufl.TrialFunction(V)

@@ -52,7 +52,7 @@ class CaseSpec:
         cost: ``cost(params) -> seconds``, a rough serial run-time estimate on this
             project's 2-core machine; the command line warns before a long run.
         parallel: ``run`` distributes its work over MPI ranks itself (with
-            :mod:`solver.parallel`); other cases run on rank 0 only under ``mpirun``.
+            :mod:`solver.framework.parallel`); other cases run on rank 0 only under ``mpirun``.
     """
 
     name: str

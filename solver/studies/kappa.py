@@ -505,7 +505,7 @@ def _number(summ: dict, key: str, where: str, positive: bool = False) -> float:
 
 def folder_case(folder: Path) -> str | None:
     """The case that wrote a results folder: its marker, else summary.json's "case", else None."""
-    from solver.results import read_marker
+    from solver.framework.results import read_marker
     m = read_marker(folder)
     if m is not None:
         return m["case"]
@@ -544,7 +544,7 @@ def read_summary(folder: Path, case: str) -> dict:
 
 
 def _columns(path: Path, need: Sequence[str], where: str) -> dict:
-    from solver.results import read_csv
+    from solver.framework.results import read_csv
     if not path.is_file():
         raise ValueError(f"{where}: no {path.name}")
     try:

@@ -46,7 +46,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
-from solver.fem_compat import petsc_callbacks, petsc_vec
+from solver.numerics.fem_compat import petsc_callbacks, petsc_vec
 
 
 @dataclass
@@ -105,7 +105,7 @@ class TSIntegrator:
         from dolfinx import fem
 
         from solver.errors import ParameterError
-        from solver.fem_compat import petsc as fpetsc
+        from solver.numerics.fem_compat import petsc as fpetsc
 
         self._fp = fpetsc
         self.u, self.ut, self.bcs = u, ut, bcs
@@ -186,7 +186,7 @@ class TSIntegrator:
 
     # -- callbacks ---------------------------------------------------------------------------
     def _ifunction(self, ts, t, x, xdot, F):
-        from solver.fem_compat import assemble_residual
+        from solver.numerics.fem_compat import assemble_residual
         t0 = time.perf_counter()
         if self.at_time is not None:
             self.at_time(t)

@@ -8,7 +8,7 @@ The dynamics, its unknowns and conditions are those of :mod:`solver.rod.quasista
 (:math:`\dot{\bar y} = 0`), a perturbation :math:`y = \bar y + \epsilon\phi e^{\lambda t}`
 gives the generalised eigenproblem :math:`A\phi = \lambda B\phi` with
 :math:`A = \partial_y F(\bar y, 0)` and :math:`B = -\partial_{\dot y}F(\bar y, 0)`
-(:func:`solver.eigen.assemble_pencil`). Dirichlet rows are identity rows in :math:`A` and
+(:func:`solver.numerics.eigen.assemble_pencil`). Dirichlet rows are identity rows in :math:`A` and
 zero rows in :math:`B`; the algebraic rows (e.g. :math:`x' = Ld`, the force balance) have no
 :math:`B` part, so the pencil has many infinite eigenvalues; shift-and-invert (SLEPc,
 MUMPS) maps them to zero.
@@ -19,7 +19,7 @@ vectors (M, :math:`\omega`) that of their x and z components, so the pencil is b
 diagonal: out-of-plane fields (y, d_y, N_y, M_x, M_z, :math:`\omega_x`, :math:`\omega_z`;
 the meanders) and in-plane fields (the other 11). Each family is solved on its own.
 
-**Onset** (:mod:`solver.rod.onset`). :math:`V_c` is where the leading out-of-plane pair crosses
+**Onset** (:mod:`solver.rod.scenes.onset`). :math:`V_c` is where the leading out-of-plane pair crosses
 :math:`\mathrm{Re}\,\lambda = 0` on decreasing V; :math:`\omega_c = |\mathrm{Im}\,\lambda|`
 there, compared with the coiling frequency :math:`\Omega_c` (seed; physics notes s.5).
 """
@@ -30,12 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver.eigen import Eigenpairs, assemble_pencil, solve_pencil, sub_pencil
-from solver.rod.dragged import DraggedThread, dragged_disc
+from solver.numerics.eigen import Eigenpairs, assemble_pencil, solve_pencil, sub_pencil
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
 from solver.rod.quasistatic import STATE as STAB_STATE
 from solver.rod.quasistatic import QuasiStaticRod
+from solver.rod.scenes.dragged import DraggedThread, dragged_disc
 
 OUT_OF_PLANE = ("x1", "d1", "N1", "M0", "M2", "w0", "w2")
 IN_PLANE = tuple(nm for nm in STAB_STATE if nm not in OUT_OF_PLANE)

@@ -140,7 +140,7 @@ def _item_file(folder: Path, index: int) -> Path:
 def _save(folder: Path | None, o: Outcome) -> None:
     if folder is None:
         return
-    from solver.results import write_bytes_atomic
+    from solver.framework.results import write_bytes_atomic
     write_bytes_atomic(_item_file(folder, o.index), pickle.dumps(o))
 
 
@@ -148,7 +148,7 @@ def _load(folder: Path | None, items: Sequence, fingerprint) -> dict[int, Outcom
     """Finished items of an earlier run with the same fingerprint (the folder is reset otherwise)."""
     if folder is None:
         return {}
-    from solver.results import write_json
+    from solver.framework.results import write_json
     folder.mkdir(parents=True, exist_ok=True)
     fp = json.loads(json.dumps(fingerprint, default=str))
     meta = folder / "meta.json"

@@ -8,7 +8,7 @@ dimensionless thread: the project's default case), but SI thread input must name
 ``--nu``: a flow rate and a nozzle in metres are never combined with a viscosity the user
 did not give. ``--inertia`` and ``--contact`` are not options here: the coil that sets the
 GM's scales is the seed's (quasi-static, glued contact), and inertia is reported as a
-thin-ice check instead (:mod:`solver.stitch`).
+thin-ice check instead (:mod:`solver.studies.stitch`).
 """
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
-from solver import params as P
+from solver.framework import params as P
+from solver.framework.params import POSITIVE, ParameterError, Range, exclusive, param
 from solver.gm.cli import LawParams
-from solver.params import POSITIVE, ParameterError, Range, exclusive, param
 from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, si_given
 
 #: Thread fields the stitch cases leave out (the seed's coil).
@@ -61,7 +61,7 @@ def check_base(p) -> None:
 
 def with_height(p, H_si: float):
     """A copy of ``p`` at the height ``H_si`` [m] (``--H-si``, or ``--H`` for a dimensionless thread), given."""
-    from solver.units import Scales
+    from solver.framework.units import Scales
 
     values = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
     if si_given(p):

@@ -30,9 +30,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-
-class ParameterError(ValueError):
-    """A parameter value outside its valid range, or of the wrong type."""
+from solver.errors import ParameterError  # noqa: F401  (raised here; defined with the other errors)
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from solver.errors import SolveError
-from solver.results import write_text_atomic
-from solver.rod import belt_io
+from solver.framework.results import write_text_atomic
+from solver.rod.scenes import belt_io
 
 #: the columns of a ramp's table (ramp.csv, and the rows of phase_diagram.csv)
 ROW_KEYS = ("direction", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c", "wavelength",
@@ -93,7 +93,7 @@ def run_ramp(ref: belt_io.CoilReference, steps: list[tuple[str, float]], *, opti
     Args:
         ref: the steady coil of the thread.
         steps: the schedule (:func:`schedule`).
-        options: :class:`~solver.rod.belt.BeltOptions` of every run.
+        options: :class:`~solver.rod.scenes.belt.BeltOptions` of every run.
         wait_periods: the longest run at one speed, in coiling periods.
         ramp_periods: the belt's change of speed between two steps, in coiling periods.
         perturbation: the kick at each step (in R_c).

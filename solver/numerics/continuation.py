@@ -1,4 +1,4 @@
-r"""Parameter continuation for problems solved by :class:`solver.snes.SNESSolver`.
+r"""Parameter continuation for problems solved by :class:`solver.numerics.snes.SNESSolver`.
 
 Two methods:
 
@@ -16,8 +16,8 @@ Two methods:
   curves through folds in :math:`p`.
 
 A problem plugs in through a small adapter with ``get_param``, ``set_param``, ``vector``
-(the live PETSc solution vector), ``solver`` (an :class:`~solver.snes.SNESSolver`, whose
-public :meth:`~solver.snes.SNESSolver.residual` and :meth:`~solver.snes.SNESSolver.jacobian`
+(the live PETSc solution vector), ``solver`` (an :class:`~solver.numerics.snes.SNESSolver`, whose
+public :meth:`~solver.numerics.snes.SNESSolver.residual` and :meth:`~solver.numerics.snes.SNESSolver.jacobian`
 the bordering uses) and ``accept(info)`` (turn a converged state into a result, raising if it
 is not physical); :meth:`solver.rod.problem.RodProblem.parameter` makes one for any
 parameter of a rod scene.

@@ -12,7 +12,7 @@ angular velocity of the sections are :math:`u = U d` and
 
 with :math:`A = Q/U`, :math:`I = A^2/(4\pi)`, :math:`J = 2I` and, only with the
 ``inertia`` term, :math:`\mathrm{acc} = UU'd + U^2d'` (the rotating-frame terms of
-:mod:`solver.rod.steady` with :math:`\Omega = 0`).
+:mod:`solver.rod.scenes.steady` with :math:`\Omega = 0`).
 
 Unknowns: the 16 states :math:`(x, d, U, N, M, \omega)` and the free length :math:`L`, on
 :math:`\sigma = s/L\in[0,1]`. Conditions (17):
@@ -27,7 +27,7 @@ Unknowns: the 16 states :math:`(x, d, U, N, M, \omega)` and the free length :mat
 
 There is no eigenvalue and no phase condition: the contact position :math:`x_c = x(L)` is
 an output. The branch in :math:`V` (:func:`branch`) is followed by the package's
-pseudo-arclength engine (:mod:`solver.continuation`) in :math:`\ln V`.
+pseudo-arclength engine (:mod:`solver.numerics.continuation`) in :math:`\ln V`.
 
 The scene composes the rod core (:class:`solver.rod.problem.RodProblem`, lab frame, the
 belt contact of :mod:`solver.rod.conditions`); the discretisation is Gauss collocation of
@@ -62,7 +62,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from solver.errors import SolveError
-from solver.rod import conditions, exact
+from solver.reference import exact
+from solver.rod import conditions
 from solver.rod.fem import FirstOrderBVP
 from solver.rod.fields import STATE as RODSTATE
 from solver.rod.model import KNOWN_TERMS, Thread, check_terms
@@ -123,7 +124,7 @@ class DraggedResult(SolveRecord):
 class DraggedThread:
     r"""The steady thread on a belt moving at ``V e_x``, compiled once.
 
-    It is a continuation problem in :math:`\ln V` (:class:`solver.continuation.Continuable`).
+    It is a continuation problem in :math:`\ln V` (:class:`solver.numerics.continuation.Continuable`).
 
     Args:
         thread: dimensionless thread (its ``contact`` must be ``"glued"``).
@@ -245,7 +246,7 @@ class DraggedThread:
 
         Steps of at most 0.25 in ln V, halved on failure (down to 1/4096 of the distance).
         """
-        from solver.continuation import natural_step
+        from solver.numerics.continuation import natural_step
 
         check_belt_speed(V)
         if V == self.V:
@@ -370,7 +371,7 @@ def branch(thread: Thread, V_start: float, V_stop: float, disc: Discretisation |
            progress=None) -> list[BranchPoint]:
     r"""Pseudo-arclength continuation of the steady dragged thread in :math:`\ln V`.
 
-    The package's engine (:class:`solver.continuation.Arclength`: bordering, secant
+    The package's engine (:class:`solver.numerics.continuation.Arclength`: bordering, secant
     predictor, steps adapted to the corrector's iteration count) passes folds in V and stops
     when V leaves :math:`[V_{stop}, V_{start}]`; every point carries its state. The
     arclength is measured on :math:`\ln V` and the unknowns (weight 1/4 on the state, whose
@@ -379,7 +380,7 @@ def branch(thread: Thread, V_start: float, V_stop: float, disc: Discretisation |
     Returns:
         the branch points, in order from ``V_start``.
     """
-    from solver.continuation import Arclength, ArclengthOptions
+    from solver.numerics.continuation import Arclength, ArclengthOptions
 
     prob, r0 = solve_dragged(thread, V_start, disc, petsc_options)
     pts = [BranchPoint(V_start, r0, prob.state())]

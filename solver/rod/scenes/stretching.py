@@ -5,7 +5,7 @@ Depth :math:`\zeta = L\sigma` below the nozzle, tension :math:`T = N\cdot d`:
 .. math:: U' = \frac{T - \pi\gamma a}{3A}, \qquad T' = -A, \qquad A = Q/U,
 
 with :math:`U(0) = U_0` and at the lower end either a tension-free end :math:`T(L) = 0`
-(the free-fall thread of :mod:`solver.rod.exact`) or a prescribed end speed
+(the free-fall thread of :mod:`solver.reference.exact`) or a prescribed end speed
 :math:`U(L) = V` (a belt pulling the thread). Terms: ``gravity``, ``stretching`` (required),
 ``surface_tension`` (optional). Same discretisation as the full rod
 (:class:`solver.rod.fem.FirstOrderBVP`), so it tests the method on an exact solution.

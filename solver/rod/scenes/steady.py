@@ -48,7 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.errors import SolveError
-from solver.rod import conditions, exact
+from solver.reference import exact
+from solver.rod import conditions
 from solver.rod.fields import STATE as RODSTATE
 from solver.rod.model import KNOWN_TERMS, Thread, check_terms
 from solver.rod.problem import Discretisation, RodProblem, SolveRecord
@@ -79,7 +80,7 @@ class SteadyResult(SolveRecord):
 class SteadyCoiling:
     """The steady-coiling rod problem, compiled once and re-solved for new parameters.
 
-    It is a continuation problem in the fall height (:class:`solver.continuation.Continuable`:
+    It is a continuation problem in the fall height (:class:`solver.numerics.continuation.Continuable`:
     ``get_param``/``set_param`` act on H).
 
     Args:
@@ -161,7 +162,7 @@ class SteadyCoiling:
 
         The heel's horizontal projection is the half circle from the axis to (R, 0) (tangent
         -e_y at the contact, as no slip needs for Omega > 0), its height ``R``; the speed
-        follows the exact tension-free thread of :mod:`solver.rod.exact` along the depth.
+        follows the exact tension-free thread of :mod:`solver.reference.exact` along the depth.
         ``R_guess`` defaults to the gravitational-coiling scale ``(nu Q/g)^(1/4)``.
         """
         th = self.thread
@@ -270,7 +271,7 @@ def solve_robust(prob: SteadyCoiling) -> tuple[SteadyResult, str]:
     Raises:
         SolveError: no route converged; the message names the parameter values reached.
     """
-    from solver.continuation import natural_step
+    from solver.numerics.continuation import natural_step
 
     target = prob.thread
     if target.has("inertia"):
@@ -327,7 +328,7 @@ def _inertia_homotopy(prob: SteadyCoiling) -> SteadyResult:
     steps, so the branch is followed continuously from factor 0 and the coil returned does
     not depend on the mesh (natural steps can jump between coexisting coils).
     """
-    from solver.continuation import ArclengthOptions, continue_to
+    from solver.numerics.continuation import ArclengthOptions, continue_to
 
     factor = prob.inertia_factor()
     factor.set_param(0.0)
@@ -365,7 +366,7 @@ def other_contact(prob: SteadyCoiling, contact: str) -> SteadyResult:
     Raises:
         SolveError: the continuation stalled (the blend reached is named).
     """
-    from solver.continuation import ArclengthOptions, continue_to
+    from solver.numerics.continuation import ArclengthOptions, continue_to
 
     conditions.check_plate_contact(contact)
     start = prob.thread.contact

@@ -28,7 +28,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from solver.errors import SolveError
-from solver.fem_compat import petsc_callbacks, petsc_vec
+from solver.numerics.fem_compat import petsc_callbacks, petsc_vec
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 _count = itertools.count()
@@ -84,7 +84,7 @@ class SNESSolver:
 
     def __init__(self, F, J, u, bcs, options=None, global_options=None, accept_atol: float | None = None):
         from solver.errors import ParameterError
-        from solver.fem_compat import petsc as fpetsc
+        from solver.numerics.fem_compat import petsc as fpetsc
 
         self._fp = fpetsc
         self.F, self.J, self.u, self.bcs = F, J, u, bcs
@@ -145,7 +145,7 @@ class SNESSolver:
         self.snes.setMonitor(lambda snes, it, norm: self._history.append(float(norm)))
 
     def _residual(self, snes, x, b):
-        from solver.fem_compat import assemble_residual
+        from solver.numerics.fem_compat import assemble_residual
         x.copy(petsc_vec(self.u))
         petsc_vec(self.u).ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         assemble_residual(b, self.F, self.J, self.bcs, x)

@@ -1,7 +1,7 @@
 """A belt run from parameters to results: the driver shared by the belt cases, and its files.
 
 :func:`prepare` solves the steady coil (the scales U_c, Omega_c, R_c and the standard start)
-once; :func:`run_belt` builds a :class:`~solver.rod.belt.BeltSimulation` at one belt speed,
+once; :func:`run_belt` builds a :class:`~solver.rod.scenes.belt.BeltSimulation` at one belt speed,
 starts it (from the coil, from the dragged thread, or from another run's final state), runs
 it with checkpoints, and returns the simulation, its outcome and the summary;
 :func:`write_belt_folder` writes a results folder from them. ``belt``, ``belt_ramp``,
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.results import write_bytes_atomic, write_columns, write_json
+from solver.framework.results import write_bytes_atomic, write_columns, write_json
 
 #: start kinds of a run
 STARTS = ("coiling", "dragged", "state")
@@ -56,7 +56,7 @@ class CoilReference:
 
 def prepare(thread, disc, petsc_options=None) -> CoilReference:
     """Solve the steady coil of ``thread`` (raises SolveError when there is none)."""
-    from solver.rod.steady import solve_steady
+    from solver.rod.scenes.steady import solve_steady
 
     t0 = time.perf_counter()
     prob, res = solve_steady(thread, disc, petsc_options)
@@ -101,7 +101,7 @@ def run_belt(ref: CoilReference, V: float, *, options=None, start: str = "coilin
     Args:
         ref: the steady coil (:func:`prepare`).
         V: belt speed.
-        options: :class:`~solver.rod.belt.BeltOptions`.
+        options: :class:`~solver.rod.scenes.belt.BeltOptions`.
         start: ``coiling`` (the steady coil, perturbed, the belt ramped up from rest),
             ``dragged`` (the steady dragged thread at V, perturbed) or ``state`` (``state``:
             another run's final checkpoint, the belt ramped from its speed to V).
@@ -116,7 +116,7 @@ def run_belt(ref: CoilReference, V: float, *, options=None, start: str = "coilin
     Returns:
         (simulation, BeltRun).
     """
-    from solver.rod.belt import BeltSimulation
+    from solver.rod.scenes.belt import BeltSimulation
 
     sim = BeltSimulation(ref.thread, ref.disc, V, ref.result, options, petsc_options)
     r = default_ramp(V / ref.U_c) if ramp is None else ramp
@@ -125,7 +125,7 @@ def run_belt(ref: CoilReference, V: float, *, options=None, start: str = "coilin
     elif start == "coiling":
         sim.start_coiling(ref.problem, perturbation, ramp=r)
     elif start == "dragged":
-        from solver.rod.dragged import solve_dragged
+        from solver.rod.scenes.dragged import solve_dragged
         drag, _ = solve_dragged(ref.thread, V, ref.disc, petsc_options)
         sim.start_dragged(drag, perturbation)
     elif start == "state":

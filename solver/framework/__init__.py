@@ -1,0 +1,1 @@
+"""The case framework: parameters, units, results folders, the case registry, sweeps over processes and MPI ranks."""

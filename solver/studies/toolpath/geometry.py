@@ -1,0 +1,153 @@
+"""A tool path in SI units: the moves of a nozzle over a fixed substrate.
+
+A :class:`ToolPath` is the list of moves a G-code file (:mod:`solver.studies.toolpath.gcode`)
+or a built-in path (:mod:`solver.studies.toolpath.builtin`) makes the nozzle do in the
+plane of the substrate, in metres and m/s, each with the fall height it is laid at (None:
+the case's ``--H-si``/``--H``). Moves are straight lines or circular arcs at constant
+speed; the nozzle starts at rest at the first move's start.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Move:
+    """One move of the nozzle (SI).
+
+    Attributes:
+        kind: ``line`` or ``arc``.
+        start, end: positions (x, y), m.
+        speed: m/s (> 0).
+        height: fall height (nozzle above the substrate), m; None: the case's default.
+        line: the G-code line number (0 for built-in paths).
+        source: the command that made it (e.g. ``G1``, ``G2``, ``circle``).
+        center: arc centre (x, y), m (arcs only).
+        sweep: signed angle swept about the centre, rad (> 0 counter-clockwise; arcs only).
+    """
+
+    kind: str
+    start: tuple
+    end: tuple
+    speed: float
+    height: float | None = None
+    line: int = 0
+    source: str = ""
+    center: tuple | None = None
+    sweep: float = 0.0
+
+    @property
+    def radius(self) -> float:
+        """Arc radius, m (inf for a line)."""
+        if self.kind != "arc":
+            return math.inf
+        return math.hypot(self.start[0] - self.center[0], self.start[1] - self.center[1])
+
+    @property
+    def length(self) -> float:
+        """Length of the move, m."""
+        if self.kind == "arc":
+            return self.radius * abs(self.sweep)
+        return math.hypot(self.end[0] - self.start[0], self.end[1] - self.start[1])
+
+    @property
+    def duration(self) -> float:
+        """Time the move takes, s."""
+        return self.length / self.speed
+
+    @property
+    def heading_start(self) -> float:
+        """Direction of the nozzle's velocity at the start, rad."""
+        if self.kind == "arc":
+            a = math.atan2(self.start[1] - self.center[1], self.start[0] - self.center[0])
+            return a + math.copysign(0.5 * math.pi, self.sweep)
+        return math.atan2(self.end[1] - self.start[1], self.end[0] - self.start[0])
+
+    @property
+    def heading_end(self) -> float:
+        """Direction of the nozzle's velocity at the end, rad."""
+        if self.kind == "arc":
+            return self.heading_start + self.sweep
+        return self.heading_start
+
+    @property
+    def turn_rate(self) -> float:
+        """The rate of turn d heading/dt, rad/s (0 on lines; > 0 turning left)."""
+        return 0.0 if self.kind != "arc" else math.copysign(self.speed / self.radius, self.sweep)
+
+    def position(self, t) -> np.ndarray:
+        """Rows (x, y) of the nozzle at times t since the move's start (m)."""
+        t = np.asarray(t, float)
+        if self.kind != "arc":
+            d = self.speed * t
+            h = self.heading_start
+            return np.column_stack([self.start[0] + d * math.cos(h), self.start[1] + d * math.sin(h)])
+        a0 = math.atan2(self.start[1] - self.center[1], self.start[0] - self.center[0])
+        a = a0 + self.turn_rate * t
+        R = self.radius
+        return np.column_stack([self.center[0] + R * np.cos(a), self.center[1] + R * np.sin(a)])
+
+    def describe(self) -> dict:
+        """JSON-ready description (mm for positions, as the G-code)."""
+        d = {"kind": self.kind, "line": self.line, "source": self.source,
+             "start_mm": [1e3 * self.start[0], 1e3 * self.start[1]], "end_mm": [1e3 * self.end[0], 1e3 * self.end[1]]}
+        if self.kind == "arc":
+            d.update(center_mm=[1e3 * self.center[0], 1e3 * self.center[1]], radius_si=self.radius,
+                     sweep_deg=math.degrees(self.sweep))
+        return d
+
+
+@dataclass
+class ToolPath:
+    """The moves of a nozzle, in order, and what reading them noted.
+
+    Attributes:
+        moves: the moves (at least one).
+        source: where they came from (a file name or a ``--path`` spec).
+        warnings: remarks of the reader (skipped words, ...), one line each.
+        z_before_first_move: the fall height set by the file before its first move, m (None if none).
+    """
+
+    moves: list
+    source: str = ""
+    warnings: list = field(default_factory=list)
+    z_before_first_move: float | None = None
+
+    @property
+    def length(self) -> float:
+        """Total length of the moves, m."""
+        return float(sum(m.length for m in self.moves))
+
+    @property
+    def duration(self) -> float:
+        """Total time, s."""
+        return float(sum(m.duration for m in self.moves))
+
+    def heights(self, default: float | None) -> list:
+        """The fall height of each move (m), ``default`` where the move has none."""
+        return [default if m.height is None else m.height for m in self.moves]
+
+
+def wrap(a: float) -> float:
+    """An angle brought into (-pi, pi]."""
+    a = (a + math.pi) % (2 * math.pi) - math.pi
+    return math.pi if a == -math.pi else a
+
+
+def corners(path: ToolPath, min_turn: float = math.radians(0.01)) -> list[dict]:
+    """The corners of a path: where the heading jumps between two moves by more than ``min_turn``.
+
+    Returns:
+        One dict per corner: ``after`` (index of the incoming move), ``position`` (m),
+        ``turn`` (signed change of heading, rad, > 0 a left turn, in (-pi, pi]).
+    """
+    out = []
+    for i in range(len(path.moves) - 1):
+        a, b = path.moves[i], path.moves[i + 1]
+        d = wrap(b.heading_start - a.heading_end)
+        if abs(d) > min_turn:
+            out.append({"after": i, "position": a.end, "turn": d})
+    return out

@@ -85,6 +85,9 @@ CASES: dict[str, CasePictures] = {
                                ("radius_collapse.png", "belt_plots:plot_radius_collapse"))),
     "phase_diagram": CasePictures(("phase_diagram.csv", "summary:boundaries"),
                                   (("phase_diagram.png", "belt_plots:plot_phase_diagram"),)),
+    "path": CasePictures(("trace.csv", "path.csv", "summary:corners"),
+                         (("path.png", "path_plots:plot_path"), ("path.svg", "path_plots:plot_path_svg"),
+                          ("laying.gif", "path_plots:plot_animation"))),
 }
 
 

@@ -66,6 +66,14 @@ TWO_PI = 2.0 * math.pi
 #: fraction of the steady width (plus :data:`SETTLE_FLOOR` R_c, for patterns without width)
 SETTLE_FRACTION = 0.05
 SETTLE_FLOOR = 1e-3
+#: on an arc, a stitch of winding 0 is named as a symmetric one when the largest distance
+#: between its state half a period later and the mirror image of its state now is below
+#: (ARC_SYMMETRY + ARC_SYMMETRY_OMEGA |omega|) times its width: the rotation of the frame
+#: breaks the mirror symmetry, by about 2.6 |omega| width for alternating loops at v = 0.45
+#: and 3.0 |omega| width for meanders at v = 0.8 (rho = 5 to 40 R_c), while the asymmetric
+#: stitches have defects of the order of their width
+ARC_SYMMETRY = 0.05
+ARC_SYMMETRY_OMEGA = 5.0
 
 
 # -- the compiled integrator ----------------------------------------------------------------------
@@ -382,6 +390,7 @@ class LegPattern:
     signature: dict | None = None
     symmetric: bool | None = None
     phase_end: float | None = None
+    crossings_per_period: int | None = None
 
 
 @dataclass
@@ -497,6 +506,34 @@ def leg_derivatives(tr: PathTrajectory, j: int, tau, U, law: CurvatureLaw) -> np
     return F
 
 
+def section_crossings(tau, U, F, tol: float):
+    """Upward crossings of the leg's mean lateral position, and the crossings per period.
+
+    The mean is first taken over the second half of the leg; once the crossings repeat
+    (every k, giving a period T), it is taken again over the last whole periods (as many as
+    fit in half the leg), so that the section does not depend on where the leg ends, and
+    the crossings are located again.
+
+    Returns:
+        (level, crossings (n, 3) as :func:`crossings`, k or None).
+    """
+    half = tau >= 0.5 * tau[-1]
+    level = float(np.mean(U[half, 1])) if np.any(half) else 0.0
+    cr = crossings(tau, U, F, level)
+    k = periodic_tail(cr, tol)
+    if k is None:
+        return level, cr, None
+    T = float(cr[-1, 0] - cr[-1 - k, 0])
+    m = int(0.5 * (tau[-1] - tau[0]) // T)
+    if m >= 1:
+        sel = tau >= tau[-1] - m * T
+        y, t = U[sel, 1], tau[sel]
+        level = float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)) / (t[-1] - t[0]))
+        cr = crossings(tau, U, F, level)
+        k = periodic_tail(cr, tol)
+    return level, cr, k
+
+
 def periodic_tail(cr: np.ndarray, tol: float = 1e-3, max_cross: int = 12):
     """The smallest number k of crossings after which the last crossings repeat (or None).
 
@@ -559,12 +596,13 @@ def classify_leg(tr: PathTrajectory, j: int, law: CurvatureLaw, cache: OrbitCach
     refines into the belt's periodic orbit at v (cached), whose pattern, period and width
     are the GM's own (those of ``gm_orbit``). Other legs (arcs, ramps): the leg's last
     period, named from its features; on arcs the rotation breaks the mirror symmetry by
-    O(v/rho), so a leg counts as symmetric when its half-period mirror defect is below 5 %
-    of its width. A leg is settled when the envelope of its lateral offset has stayed
-    within ``fraction`` of the steady one for at least one full period before its end. The
-    steady one is the refined orbit's (lines: the leg's last crossings need only repeat to
-    ``tol_orbit`` to give Newton its guess) or the leg's last period (which must then repeat
-    to ``tol_trajectory``).
+    O(v/rho), so a leg of winding 0 counts as symmetric when its half-period mirror defect
+    is below (:data:`ARC_SYMMETRY` + :data:`ARC_SYMMETRY_OMEGA` |omega|) times its width.
+    A leg is settled when the envelope of its lateral offset has stayed within ``fraction``
+    of the steady one for at least one full period before its end. The steady one is the
+    refined orbit's (lines: the leg's last crossings need only repeat to ``tol_orbit`` to
+    give Newton its guess) or the leg's last period (which must then repeat to
+    ``tol_trajectory``).
     """
     from solver.gm import patterns
 
@@ -575,11 +613,8 @@ def classify_leg(tr: PathTrajectory, j: int, law: CurvatureLaw, cache: OrbitCach
                           note="V >= U_c: the GM has no periodic orbit; the thread is dragged straight behind "
                                "the nozzle")
     F = leg_derivatives(tr, j, tau, U, law)
-    half = tau >= 0.5 * tau[-1]
-    level = float(np.mean(U[half, 1])) if np.any(half) else 0.0
-    cr = crossings(tau, U, F, level)
     by_orbit = g.omega == 0.0 and g.accel == 0.0 and cache is not None
-    k = periodic_tail(cr, tol_orbit if by_orbit else tol_trajectory)
+    level, cr, k = section_crossings(tau, U, F, tol_orbit if by_orbit else tol_trajectory)
     lat = lateral_offset(g, U)
     if k is None:
         return LegPattern("not_settled", False, note=_short_note(tau[-1], cr))
@@ -600,7 +635,7 @@ def classify_leg(tr: PathTrajectory, j: int, law: CurvatureLaw, cache: OrbitCach
                               note=f"too short to settle: {_len(tau[-1])} laid, heading for {rec['pattern']}")
         return LegPattern(rec["pattern"], True, rec["T"], rec["width"], rec["edge_left"], rec["edge_right"], ss,
                           "gm_orbit", signature=rec["signature"], symmetric=bool(rec["orbit"].sym),
-                          phase_end=_phase(tau[-1], cr, rec["T"], k))
+                          phase_end=_phase(tau[-1], cr, rec["T"], k), crossings_per_period=k)
     # the leg's own last period
     T = T_est
     i1 = tau.size - 1
@@ -612,12 +647,12 @@ def classify_leg(tr: PathTrajectory, j: int, law: CurvatureLaw, cache: OrbitCach
     if ss is None or tau[-1] - ss < T:
         return LegPattern("not_settled", False, note=f"too short to settle: {_len(tau[-1])} laid")
     wid = hi - lo
-    sym = _mirror_defect(tau, U, T) < 0.05 * max(wid, 1e-3)
     w_, amp, loops, osc, rmin = patterns._period_features(one, one.shape[0] - 1)
+    sym = w_ == 0 and _mirror_defect(tau, U, T) < (ARC_SYMMETRY + ARC_SYMMETRY_OMEGA * abs(g.omega)) * max(wid, 1e-3)
     sig = patterns.Signature(int(w_), bool(sym), int(loops), int(osc), float(amp), 0, float(rmin))
     name = patterns.classify(sig, g.v)
     return LegPattern(name, True, T, wid, hi, -lo, ss, "trajectory", signature=sig.as_dict(), symmetric=bool(sym),
-                      phase_end=_phase(tau[-1], cr, T, k))
+                      phase_end=_phase(tau[-1], cr, T, k), crossings_per_period=k)
 
 
 def _phase(tau_end: float, cr, T: float, k: int) -> float:
@@ -629,7 +664,8 @@ def _phase(tau_end: float, cr, T: float, k: int) -> float:
     """
     last = cr[-k:]
     i = int(np.argmax(last[:, 1]))
-    return float(((tau_end - last[i, 0]) / T) % 1.0)
+    ph = float(((tau_end - last[i, 0]) / T) % 1.0)
+    return 0.0 if ph > 1.0 - 1e-9 else ph
 
 
 def _mirror_defect(tau, U, T: float) -> float:

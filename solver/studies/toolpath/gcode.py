@@ -210,6 +210,9 @@ class _State:
                              "in the XY plane")
         for a in sorted(set(vals) & _AXES_REFUSED):
             self.fail(k, f"axis {a} is not supported: only X, Y (the plane of the substrate) and Z (the height)")
+        if set_pos:
+            self.set_position(k, vals)
+            return
         if "F" in vals:
             if not vals["F"] > 0:
                 self.fail(k, f"feed rate F must be positive, got {vals['F']:g}")
@@ -221,9 +224,6 @@ class _State:
                 self.skip(letter, k)
         for letter in sorted(set(vals) & _SKIP_LETTERS):
             self.skip(letter, k)
-        if set_pos:
-            self.set_position(k, vals)
-            return
         if motion is not None:
             self.motion = motion
         axes = [a for a in ("X", "Y", "Z", "I", "J", "R", "K") if a in vals]

@@ -33,8 +33,13 @@ def legs_of(path: ToolPath, coils, sc) -> list[Leg]:
     return legs
 
 
-def lay_gm(path: ToolPath, setup: Setup) -> Laid:
-    """Lay ``path`` with the geometrical model (module docstring)."""
+def lay_gm(path: ToolPath, setup: Setup, u0=None) -> Laid:
+    """Lay ``path`` with the geometrical model (module docstring).
+
+    Args:
+        u0: the start state (x, y, theta) in the nozzle frame, units R_c of the first move
+            (default: the steady coil, :func:`solver.gm.path.coil_start`).
+    """
     from solver.gm.curvature import seed_law
 
     sc = setup.scales
@@ -45,7 +50,7 @@ def lay_gm(path: ToolPath, setup: Setup) -> Laid:
              for i, (mv, H) in enumerate(zip(path.moves, heights))]
     t1 = time.perf_counter()
     legs = legs_of(path, coils, sc)
-    tr = integrate_path(legs, law, setup.h, u0=coil_start(legs[0].alpha))
+    tr = integrate_path(legs, law, setup.h, u0=coil_start(legs[0].alpha) if u0 is None else u0)
     t2 = time.perf_counter()
     cache = setup.orbits.setdefault((law.code, tuple(law.params), setup.h), OrbitCache(law, setup.h))
     segs = []

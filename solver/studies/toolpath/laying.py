@@ -151,16 +151,17 @@ def coil_at(setup: Setup, H_m: float, where: str = ""):
     return setup.coils[key]
 
 
-def lay(path: ToolPath, setup: Setup, model: str = "gm") -> dict:
+def lay(path: ToolPath, setup: Setup, model: str = "gm", **kw) -> dict:
     """Lay ``path`` with ``model`` and measure it: the records of ``summary.json`` and the tables.
 
     Returns:
         dict with ``segments`` and ``corners`` (lists of JSON-ready records), ``coils``,
         ``laid_length_si``, ``path_length_si``, ``duration_si``, ``U_c_si`` (the first move's),
         ``warnings``, ``timings`` and ``laid`` (the :class:`Laid` itself, for the tables).
+        Other keyword arguments go to the model (e.g. ``u0``, the GM's start state).
     """
     t0 = time.perf_counter()
-    laid = model_function(model)(path, setup)
+    laid = model_function(model)(path, setup, **kw)
     sc = setup.scales
     segs = []
     for i, (mv, sl, c) in enumerate(zip(path.moves, laid.segments, laid.coils)):

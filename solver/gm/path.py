@@ -56,6 +56,7 @@ import numpy as np
 from numba import njit
 
 from solver.errors import SolveError
+from solver.gm import kernels
 from solver.gm.curvature import CurvatureLaw, seed_law
 from solver.gm.jit import JIT as _JIT
 from solver.gm.kernels import _curv, _turn
@@ -424,6 +425,7 @@ class OrbitCache:
 
         model = GM(v, self.law)
         orb = refine(model, u, T, False, w, h=self.h)
+        orb = _minimal(model, orb, self.h)
         if orb.winding == 0:
             so = detect_symmetry(model, orb, self.h)
             if so is not None:
@@ -435,6 +437,29 @@ class OrbitCache:
                    samples=_wrap(one[:-1]), lateral=-one[:-1, 1])
         self.orbits.setdefault(v, []).append(rec)
         return rec
+
+
+def _minimal(model, orb, h: float):
+    """The orbit traversed once: if it closes after T/j already (the guess spanned j periods), refined there.
+
+    A slowly settling stitch whose transient turns by about 1/j of a turn per period can
+    repeat its section crossings every j periods to the tolerance before it repeats them
+    every period; Newton then converges to the orbit run j times.
+    """
+    from solver.gm.orbits import _NOEVENTS, refine
+
+    for j in range(2, 7):
+        if orb.m % j:
+            continue
+        n = max(64, int(math.ceil(orb.T / j / h)))
+        out = np.empty((n + 1, 3))
+        kernels.integrate(np.asarray(orb.u0, float), model.v, orb.T / j / n, n, model.law.code, model.law.params,
+                          0.0, _NOEVENTS, out)
+        d = out[-1] - orb.u0
+        d[2] -= TWO_PI * orb.m / j
+        if np.max(np.abs(d)) < 1e-5:
+            return _minimal(model, refine(model, orb.u0, orb.T / j, False, orb.m // j, h=h), h)
+    return orb
 
 
 def _wrap(u):
@@ -575,10 +600,11 @@ def envelope_settle(tau, lat, T: float, lo: float, hi: float, fraction: float = 
     m = max(1, int(round(T / hstep)))
     if m >= n:
         return None
-    from numpy.lib.stride_tricks import sliding_window_view
-    win = sliding_window_view(lat, m + 1)
-    wmax = win.max(axis=1)
-    wmin = win.min(axis=1)
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+    # the window [j, j + m] is scipy's centred window of size m + 1 at j + (m + 1) // 2 (O(n) whatever m)
+    c = (m + 1) // 2
+    wmax = maximum_filter1d(lat, m + 1, mode="nearest")[c:c + n - m]
+    wmin = minimum_filter1d(lat, m + 1, mode="nearest")[c:c + n - m]
     bad = (np.abs(wmax - hi) > tol) | (np.abs(wmin - lo) > tol)
     if bad[-1]:
         return None
@@ -621,8 +647,11 @@ def classify_leg(tr: PathTrajectory, j: int, law: CurvatureLaw, cache: OrbitCach
     T_est = float(cr[-1, 0] - cr[-1 - k, 0])
     wnd = int(round((cr[-1, 2] - cr[-1 - k, 2]) / TWO_PI))
     if by_orbit:
-        u_c = np.array([cr[-1, 1], level, cr[-1, 2]])
-        rec = cache.near(g.v, _wrap(u_c[None, :])[0], T_est)
+        # theta taken into [-pi, pi): the state is the same, and the shooting residual
+        # u(T) - u0 - 2 pi w keeps its digits (an angle grown to 1e5 rad along a path would
+        # leave Newton a round-off floor of 1e-11 in it)
+        u_c = _wrap(np.array([[cr[-1, 1], level, cr[-1, 2]]]))[0]
+        rec = cache.near(g.v, u_c, T_est)
         if rec is None:
             try:
                 rec = cache.refine(g.v, u_c, T_est, wnd)

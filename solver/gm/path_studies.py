@@ -189,41 +189,105 @@ def corner_study(v: float, turn_deg: float = 90.0, phases: int = 8, senses=(1, -
 
 # -- speed ramps ------------------------------------------------------------------------------------
 
+#: where the patterns of a belt that speeds up lose their stability (docs/gm.md, h = 0.01):
+#: translated coiling at its torus point, alternating loops and the W-pattern at their folds
+THRESHOLDS = {("translated_coiling", "alternating_loops"): 0.325342471,
+              "alternating_loops": 0.555142384, "W_pattern": 0.673489488}
+
+
 def loop_events(theta: np.ndarray, s: np.ndarray):
-    """Crossings of the tangent angle through multiples of 2 pi (loops of the trace): (s, direction +-1)."""
+    """Crossings of the tangent angle (belt frame) through multiples of 2 pi: (s, direction +-1).
+
+    These are the loops of the trace, as :mod:`solver.gm.patterns` counts them.
+    """
     lap = np.floor(theta / TWO_PI)
     idx = np.nonzero(np.diff(lap) != 0)[0]
     return s[idx + 1], np.sign(np.diff(lap)[idx])
 
 
-def ramp_transitions(rate: float, v_from: float = 0.2, v_to: float = 0.7, law: CurvatureLaw | None = None,
-                     h: float = 0.01, settle: float = 400.0) -> dict:
-    """Where a linear ramp of the speed (dv/ds = ``rate``) changes the laid pattern.
+def label_loops(s, Theta, min_run: int = 3):
+    """The patterns laid along a straight move, from its loops, as runs of at least ``min_run``.
 
-    A straight move at ``v_from`` from the coil for an arc length ``settle`` (the translated
-    coiling settles), then the speed rises linearly to ``v_to``. Translated coiling (loops all
-    turning one way) gives way to alternating loops at the first loop that turns the other
-    way; the alternating loops give way to meanders after their last loop (none laid
-    before the ramp ends, or a whole period of the meanders... the ramp's end past it).
+    Between two consecutive loops the trace is translated coiling when they turn the same way
+    with one oscillation between them, the W-pattern with two, alternating loops when they
+    turn opposite ways; after the last loop, meanders (if at least ``min_run`` oscillations
+    follow). Returns runs [pattern, s_seen, n_intervals], s_seen where the pattern is first
+    seen: the loop that closes the run's first interval (the first loop turning the other way
+    for alternating loops), or the last loop for the meanders.
+    """
+    es, ed = loop_events(Theta, s)
+    sn = np.sin(Theta)
+    mx = s[1:][(sn[:-1] > 0) & (sn[1:] <= 0)]
+    n_osc = np.diff(np.searchsorted(mx, es, side="right")) if es.size > 1 else np.zeros(0, int)
+    labs = []
+    for i in range(1, es.size):
+        if ed[i] != ed[i - 1]:
+            labs.append("alternating_loops")
+        elif n_osc[i - 1] <= 1:
+            labs.append("translated_coiling")
+        elif n_osc[i - 1] == 2:
+            labs.append("W_pattern")
+        else:
+            labs.append("other")
+    runs = []
+    for i, lab in enumerate(labs):
+        if runs and runs[-1][0] == lab:
+            runs[-1][2] += 1
+        else:
+            runs.append([lab, float(es[i + 1]), 1])
+    runs = [r for r in runs if r[2] >= min_run and r[0] != "other"]
+    merged = []
+    for r in runs:
+        if merged and merged[-1][0] == r[0]:
+            merged[-1][2] += r[2]
+        else:
+            merged.append(r)
+    tail = int(np.sum(mx > es[-1])) if es.size else int(mx.size)
+    if tail >= min_run:
+        merged.append(["meanders", float(es[-1]) if es.size else float(s[0]), tail])
+    return merged
+
+
+def ramp_transitions(rate: float, v_from: float = 0.2, v_to: float = 0.75, law: CurvatureLaw | None = None,
+                     h: float = 0.01, settle: float = 400.0, dv: float | None = None, u0=None) -> dict:
+    """The pattern changes along a straight move whose speed rises from ``v_from`` to ``v_to``.
+
+    The move first runs at ``v_from`` for an arc length ``settle`` (from the coil, or from
+    ``u0``), then the speed rises at dv/ds = ``rate``: smoothly (one leg with that
+    acceleration) or, with ``dv``, as a staircase of moves at constant speed, dv apart (what
+    a G-code file of moves with rising feed rates does). Patterns along the way are read
+    from the loops (:func:`label_loops`).
 
     Returns:
-        dict: v at the two transitions (None if not seen), the ramp's length and the events.
+        dict with ``runs`` ([pattern, v at its start, intervals]), ``transitions``
+        ([from, to, v]) and ``lags`` (v of each transition minus where the old pattern
+        loses stability, :data:`THRESHOLDS`).
     """
     law = law or seed_law()
     L = (v_to - v_from) / rate
-    tr = integrate_path([Leg(settle, v_from, math.pi), Leg(L, v_from, math.pi, accel=rate)], law, h)
+    legs = [Leg(settle, v_from, math.pi)]
+    if dv is None:
+        legs.append(Leg(L, v_from, math.pi, accel=rate))
+    else:
+        n = max(1, int(round((v_to - v_from) / dv)))
+        legs += [Leg(dv / rate, v_from + (i + 1) * (v_to - v_from) / n, math.pi) for i in range(n)]
+    tr = integrate_path(legs, law, h, u0=u0)
     s = tr.s
-    es, ed = loop_events(tr.u[:, 2], s)
-    out = {"rate": rate, "v_from": v_from, "v_to": v_to, "length": L, "v_tc_to_al": None, "v_al_to_m": None}
-    ramp = es > settle
-    if not np.any(ramp):
-        return out
-    main = ed[~ramp][-1] if np.any(~ramp) else ed[ramp][0]
-    other = np.nonzero(ramp & (ed != main))[0]
-    if other.size:
-        out["v_tc_to_al"] = float(v_from + rate * (es[other[0]] - settle))
-    last = es[-1]
-    # the meanders are reached when no loop follows for the rest of the ramp (at least 2 periods of v ~ 0.6)
-    if s[-1] - last > 40.0:
-        out["v_al_to_m"] = float(v_from + rate * (last - settle))
-    return out
+
+    def v_at(x):
+        x = np.asarray(x, float) - settle
+        if dv is None:
+            return float(v_from + rate * max(x, 0.0))
+        k = np.floor(max(x, 0.0) / (dv / rate) + 1e-12) + (1 if x > 0 else 0)
+        return float(min(v_from + k * dv, v_to))
+
+    runs = label_loops(s, tr.u[:, 2] - math.pi)
+    runs = [[p, v_at(x), n] for p, x, n in runs]
+    trans = [[a[0], b[0], b[1]] for a, b in zip(runs, runs[1:])]
+    lags = []
+    for a, b, v in trans:
+        thr = THRESHOLDS.get((a, b), THRESHOLDS.get(a))
+        if thr is not None:
+            lags.append([a, b, v - thr])
+    return {"rate": rate, "dv": dv, "v_from": v_from, "v_to": v_to, "length": L, "runs": runs,
+            "transitions": trans, "lags": lags}

@@ -90,6 +90,44 @@ class Move:
         R = self.radius
         return np.column_stack([self.center[0] + R * np.cos(a), self.center[1] + R * np.sin(a)])
 
+    def nearest(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance of points q (rows) to the move, the side they lie on, and where the nearest point is.
+
+        Returns:
+            (distance, side (+1: left of the nozzle's heading there, -1: right), t (0..1,
+            the fraction of the move at the nearest point; 0 or 1 at its ends)).
+        """
+        q = np.atleast_2d(np.asarray(q, float))
+        if self.kind != "arc":
+            S = np.asarray(self.start)
+            d = np.asarray(self.end) - S
+            L2 = float(d @ d)
+            t = np.clip((q - S) @ d / L2, 0.0, 1.0)
+            near = S + t[:, None] * d
+            rel = q - near
+            side = np.sign(d[0] * rel[:, 1] - d[1] * rel[:, 0])
+            return np.hypot(rel[:, 0], rel[:, 1]), side, t
+        C = np.asarray(self.center)
+        R = self.radius
+        a0 = math.atan2(self.start[1] - C[1], self.start[0] - C[0])
+        rel = q - C
+        ang = np.arctan2(rel[:, 1], rel[:, 0])
+        # angle from the start along the sweep's sense, in [0, 2 pi)
+        u = ((ang - a0) * math.copysign(1.0, self.sweep)) % (2 * math.pi)
+        span = abs(self.sweep)
+        if span < 2 * math.pi - 1e-12:
+            # beyond the arc's end: the nearer of its two ends
+            past = u > span
+            u = np.where(past & (u - span > 0.5 * (2 * math.pi - span)), 0.0, np.minimum(u, span))
+        t = u / span
+        a = a0 + math.copysign(1.0, self.sweep) * u
+        near = C + R * np.column_stack([np.cos(a), np.sin(a)])
+        d = q - near
+        r = np.hypot(rel[:, 0], rel[:, 1])
+        # the centre lies on the left of a counter-clockwise arc: inside the circle is left
+        side = np.sign(R - r) * math.copysign(1.0, self.sweep)
+        return np.hypot(d[:, 0], d[:, 1]), side, t
+
     def describe(self) -> dict:
         """JSON-ready description (mm for positions, as the G-code)."""
         d = {"kind": self.kind, "line": self.line, "source": self.source,

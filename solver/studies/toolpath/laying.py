@@ -225,31 +225,25 @@ def _ranges(idx) -> str:
 
 def corner_records(path: ToolPath, laid: Laid, segs: list) -> list[dict]:
     """Overshoot and settling at each corner of the path (definitions in the module docstring)."""
-    from scipy.spatial import cKDTree
-
     out = []
     for c in corners(path):
         i = c["after"]
         a, b = path.moves[i], path.moves[i + 1]
         t_c = float(sum(m.duration for m in path.moves[:i + 1]))
         sel = ((laid.segment == i) & (laid.t >= t_c - 0.5 * a.duration)) | (laid.segment == i + 1)
-        rows = np.nonzero(sel)[0]
-        q, P, seg = laid.trace[rows], laid.nozzle[rows], laid.segment[rows]
-        head = np.empty(rows.size)
-        for k, mv in ((i, a), (i + 1, b)):
-            m = seg == k
-            t_start = t_c - (mv.duration if k == i else 0.0)
-            head[m] = mv.heading_start + mv.turn_rate * (laid.t[rows][m] - t_start)
+        q = laid.trace[sel]
         turn = c["turn"]
         C = np.array(a.end)
         d_in = np.array([math.cos(a.heading_end), math.sin(a.heading_end)])
         d_out = np.array([math.cos(b.heading_start), math.sin(b.heading_start)])
-        tree = cKDTree(P)
-        dist, near = tree.query(q)
-        rel = q - P[near]
-        side = np.cos(head[near]) * rel[:, 1] - np.sin(head[near]) * rel[:, 0]   # > 0: left of the heading
+        # the nearest point of the two moves (exact geometry), the side, the wedge beyond the corner
+        da, sa, ta = a.nearest(q)
+        db, sb, tb = b.nearest(q)
+        first = da <= db
+        dist = np.where(first, da, db)
+        side = np.where(first, sa, sb)
         outer = side < 0 if turn > 0 else side > 0
-        at_c = np.hypot(P[near, 0] - C[0], P[near, 1] - C[1]) < 1e-12
+        at_c = np.where(first, ta >= 1.0, tb <= 0.0)
         wedge = ((q - C) @ d_in > 0) & ((q - C) @ d_out < 0)
         outer = np.where(at_c, wedge, outer)
         reach = float(dist[outer].max()) if np.any(outer) else 0.0

@@ -62,7 +62,7 @@ class PathParams(ThreadParams, DiscParams, LawParams):
     model: str = param("gm", "the laying model: gm (the geometrical model with a moving substrate)", choices=("gm",))
     nu: float | None = param(1e-2, "kinematic viscosity (sets the SI scales; SI thread input must give it)",
                              "m^2/s", range=POSITIVE, optional=True)
-    frames: int = param(48, "frames of the laying animation (laying.gif, 12 per second)",
+    frames: int = param(36, "frames of the laying animation (laying.gif, 12 per second)",
                         range=Range(2, 600, False, False))
     plots: bool = param(True, "write the pictures (path.png, path.svg, laying.gif)")
 
@@ -161,6 +161,13 @@ def _mm(x) -> str:
     return "-" if x is None else f"{1e3 * x:.4g} mm"
 
 
+def _span(xs) -> str:
+    if not xs:
+        return "-"
+    lo, hi = min(xs), max(xs)
+    return f"{1e3 * lo:.3g} mm" if hi == lo else f"{1e3 * lo:.3g} to {1e3 * hi:.3g} mm"
+
+
 def _print(s: dict) -> None:
     segs, crn = s["segments"], s["corners"]
     lines = [f"path: {s['moves']} moves from {s['source']}, {_mm(s['path_length_si'])} in {s['duration_si']:.4g} s "
@@ -179,8 +186,7 @@ def _print(s: dict) -> None:
     if crn:
         ov = [c["overshoot_si"] for c in crn if c["overshoot_si"] is not None]
         st = [c["settle_si"] for c in crn if c["settle_si"] is not None]
-        lines.append(f"  {len(crn)} corners: overshoot " + (f"{_mm(min(ov))}..{_mm(max(ov))}" if ov else "-")
-                     + ", settle " + (f"{_mm(min(st))}..{_mm(max(st))}" if st else "-"))
+        lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: overshoot {_span(ov)}, settle {_span(st)}")
     for w in s.get("warnings", []):
         lines.append(f"  warning: {w}")
     print("\n".join(lines))

@@ -70,9 +70,10 @@ def _figure(folder: Path, most: int):
     ax.legend(fontsize=8, loc="best")
     U, R = summ["U_c_si"], summ["R_c_si"]
     ov = [c["overshoot_si"] for c in summ.get("corners", []) if c["overshoot_si"] is not None]
-    title = (f"{summ['source']}: {len(segs)} moves, {1e3 * summ['path_length_si']:.4g} mm; U_c = {1e3 * U:.4g} mm/s, "
-             f"R_c = {1e3 * R:.3g} mm" + (f"; {len(summ['corners'])} corners, overshoot up to {1e3 * max(ov):.3g} mm"
-                                        if ov else ""))
+    title = (f"{summ['source']}: {len(segs)} moves, {1e3 * summ['path_length_si']:.4g} mm\n"
+             f"U_c = {1e3 * U:.4g} mm/s, R_c = {1e3 * R:.3g} mm"
+             + (f" (first height of {len(summ['coils'])})" if len(summ.get("coils", [])) > 1 else "")
+             + (f"; {len(summ['corners'])} corners, overshoot up to {1e3 * max(ov):.3g} mm" if ov else ""))
     ax.set_title(title, fontsize=9)
     return fig, folder, summ
 
@@ -100,10 +101,15 @@ def plot_animation(folder: Path) -> Path:
     segs = summ["segments"]
     frames = int(summ.get("params", {}).get("frames", 48))
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(4.8, 4.0))
     pad = 0.05 * max(np.ptp(tr["x_mm"]), np.ptp(tr["y_mm"]), 1e-9)
-    ax.set_xlim(min(tr["x_mm"].min(), pa["x_mm"].min()) - pad, max(tr["x_mm"].max(), pa["x_mm"].max()) + pad)
-    ax.set_ylim(min(tr["y_mm"].min(), pa["y_mm"].min()) - pad, max(tr["y_mm"].max(), pa["y_mm"].max()) + pad)
+    xl = (min(tr["x_mm"].min(), pa["x_mm"].min()) - pad, max(tr["x_mm"].max(), pa["x_mm"].max()) + pad)
+    yl = (min(tr["y_mm"].min(), pa["y_mm"].min()) - pad, max(tr["y_mm"].max(), pa["y_mm"].max()) + pad)
+    ratio = (yl[1] - yl[0]) / (xl[1] - xl[0])
+    # the figure takes the path's shape (within 1:2.5 either way), about 5 inches on its long side
+    size = (5.0, max(2.4, 5.0 * ratio) + 0.7) if ratio <= 1 else (max(2.6, 5.0 / ratio) + 0.9, 5.0)
+    fig, ax = plt.subplots(figsize=size)
+    ax.set_xlim(*xl)
+    ax.set_ylim(*yl)
     ax.set_aspect("equal", adjustable="box")
     ax.plot(pa["x_mm"], pa["y_mm"], color="0.6", lw=0.5, ls="--")
     ax.set_xlabel("x [mm]", fontsize=8)

@@ -50,6 +50,10 @@ class PathParams(ThreadParams, DiscParams, LawParams):
     unused_fields: ClassVar[tuple[str, ...]] = ("inertia", "contact")
     unused_why: ClassVar[str] = "the coil is the seed's quasi-static glued one, as in stitch"
 
+    h: float = param(0.01, "RK4 step of the GM along the path (and of the shooting mesh of its orbits)",
+                     "R_c (arc length)", range=Range(1e-4, 0.1, False, False))
+    H_si: float | None = param(None, "fall height (SI input) of the moves before the file's first Z; may be left "
+                               "out when the file sets Z before its first move", "m", range=POSITIVE, optional=True)
     gcode: str | None = param(None, "G-code file of the tool path (G0/G1/G2/G3 in XY, mm or inches; Z = fall "
                               "height; see README 'Tool paths')", optional=True)
     path: str | None = param(None, "a built-in path instead of a file (m, m/s, degrees): "
@@ -186,7 +190,9 @@ def _print(s: dict) -> None:
     if crn:
         ov = [c["overshoot_si"] for c in crn if c["overshoot_si"] is not None]
         st = [c["settle_si"] for c in crn if c["settle_si"] is not None]
-        lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: overshoot {_span(ov)}, settle {_span(st)}")
+        reach = [c["outer_reach_si"] for c in crn]
+        lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: outer reach {_span(reach)}, overshoot "
+                     f"{_span(ov)}, settle {_span(st)}")
     for w in s.get("warnings", []):
         lines.append(f"  warning: {w}")
     print("\n".join(lines))

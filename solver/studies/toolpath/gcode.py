@@ -303,7 +303,7 @@ class _State:
         if arc:
             mv = self.arc(k, g, start, tuple(end), vals, speed)
         else:
-            mv = Move("line", start, tuple(end), speed, self.height, k, f"G{g}")
+            mv = Move("line", start, tuple(end), speed, self.height, k, f"G{g}", unit=self.unit)
         self.moves.append(mv)
         self.pos = list(mv.end)
 
@@ -350,4 +350,4 @@ class _State:
         # the end as the arc reaches it (on the circle through the start)
         r0 = math.hypot(start[0] - c[0], start[1] - c[1])
         end_on = (c[0] + r0 * math.cos(a0 + sweep), c[1] + r0 * math.sin(a0 + sweep))
-        return Move("arc", start, end_on, speed, self.height, k, f"G{g}", center=c, sweep=sweep)
+        return Move("arc", start, end_on, speed, self.height, k, f"G{g}", center=c, sweep=sweep, unit=self.unit)

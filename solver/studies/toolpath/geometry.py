@@ -27,6 +27,8 @@ class Move:
         source: the command that made it (e.g. ``G1``, ``G2``, ``circle``).
         center: arc centre (x, y), m (arcs only).
         sweep: signed angle swept about the centre, rad (> 0 counter-clockwise; arcs only).
+        unit: the file's length unit where the move was read, m (1e-3: mm, 25.4e-3: inch);
+            its feed rate F is in that unit per minute.
     """
 
     kind: str
@@ -38,6 +40,7 @@ class Move:
     source: str = ""
     center: tuple | None = None
     sweep: float = 0.0
+    unit: float = 1e-3
 
     @property
     def radius(self) -> float:

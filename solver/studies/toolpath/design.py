@@ -241,3 +241,53 @@ def to_gcode(designed: ToolPath, header: str = "") -> str:
             lines.append(f"G1 X{1e3 * mv.end[0]:.6f} Y{1e3 * mv.end[1]:.6f} {F}")
         pos = mv.end
     return "\n".join(lines) + "\n"
+
+
+# -- what ``stitch --path`` runs ----------------------------------------------------------------------
+
+def read_path_arg(arg: str, rapid: float | None = None, flag: str = "--path") -> ToolPath:
+    """A G-code file, or a built-in path spec (``line:...``, ``circle:...``, ``zigzag:...``) if no such file."""
+    from pathlib import Path
+
+    from solver.studies.toolpath.builtin import KINDS, build
+    from solver.studies.toolpath.gcode import read_gcode
+
+    kind = arg.split(":", 1)[0].strip().lower()
+    if ":" in arg and kind in KINDS and not Path(arg).exists():
+        return build(arg)
+    return read_gcode(arg, rapid=rapid, flag=flag)
+
+
+def design_report(path_arg: str, want: str, width_si: float | None, setup: Setup, table, folder,
+                  rapid: float | None = None) -> dict:
+    """Design ``path_arg`` for ``want`` and write ``designed.gcode`` and ``path_design.csv`` into ``folder``.
+
+    Returns:
+        the ``path_design`` part of the summary: the statement, the windows, per move the
+        feed ranges, the chosen feed and what the GM lays there.
+    """
+    from pathlib import Path
+
+    from solver.framework.results import write_columns, write_text_atomic
+
+    tp = read_path_arg(path_arg, rapid)
+    res = design(tp, setup, table, want, width_si)
+    folder = Path(folder)
+    if Path(path_arg).is_file():
+        text = rewrite_gcode(Path(path_arg).read_text(), tp, res["path"])
+    else:
+        text = to_gcode(res["path"], f"{path_arg}, designed for {want}")
+    write_text_atomic(folder / "designed.gcode", text)
+    rows = res["moves"]
+    nan = float("nan")
+    write_columns(folder / "path_design.csv", {
+        "index": [m["index"] for m in rows], "line": [m["line"] for m in rows],
+        "height_si": [m["height_si"] for m in rows], "U_c_si": [m["U_c_si"] for m in rows],
+        "speed_si": [m["speed_si"] for m in rows], "chosen_speed_si": [m["chosen_speed_si"] for m in rows],
+        "window_lo_si": [m["windows_V_si"][0][0] if m["windows_V_si"] else nan for m in rows],
+        "window_hi_si": [m["windows_V_si"][-1][1] if m["windows_V_si"] else nan for m in rows],
+        "changed": [m["changed"] for m in rows], "pattern_laid": [m.get("laid", {}).get("pattern", "") for m in rows],
+        "width_laid_si": [nan if m.get("laid", {}).get("width_si") is None else m["laid"]["width_si"] for m in rows]})
+    out = {k: v for k, v in res.items() if k != "path"}
+    out.update(source=tp.source, file="designed.gcode", reader_warnings=tp.warnings)
+    return out

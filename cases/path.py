@@ -1,6 +1,7 @@
 """What a nozzle that follows a printer's tool path lays on a fixed substrate.
 
-``path --gcode FILE`` (or ``--path SPEC``, a built-in line, circle or zigzag) with the thread
+``path --gcode FILE`` (or ``--path SPEC``, a built-in line, circle or zigzag; without either, a
+square zigzag of four moves, :data:`DEFAULT_PATH`) with the thread
 in SI units (``--nu``, ``--H-si``, ``--a0-si``, ``--Q-si``, as ``stitch``) or in the package's
 units (``--H``, ``--a0``, ``--U0``, with ``--nu`` setting the SI scales, since the path is in
 millimetres). Each move is laid at its fall height (the file's Z, else ``--H-si``/``--H``),
@@ -41,6 +42,8 @@ from solver.rod.parameters import DiscParams, ThreadParams, si_given
 
 #: rows of trace.csv and path.csv at most (the trace is thinned evenly beyond)
 MAX_ROWS = 100_000
+#: the path without --gcode or --path: V/U_c = 0.41 with the default thread (U_c = 24 mm/s at 17.4 mm)
+DEFAULT_PATH = "zigzag:corner=90,leg=0.03,legs=4,speed=0.01"
 
 
 @dataclass(frozen=True)
@@ -56,9 +59,10 @@ class PathParams(ThreadParams, DiscParams, LawParams):
                                "out when the file sets Z before its first move", "m", range=POSITIVE, optional=True)
     gcode: str | None = param(None, "G-code file of the tool path (G0/G1/G2/G3 in XY, mm or inches; Z = fall "
                               "height; see README 'Tool paths')", optional=True)
-    path: str | None = param(None, "a built-in path instead of a file (m, m/s, degrees): "
+    path: str | None = param(DEFAULT_PATH, "a built-in path instead of a file (m, m/s, degrees): "
                              "line:length=L,speed=V[,angle=A] | circle:radius=R,speed=V[,turns=N,angle=A,sense=cw] | "
-                             "zigzag:corner=C,leg=L,speed=V[,legs=N,angle=A] (C: change of heading at each corner)",
+                             "zigzag:corner=C,leg=L,speed=V[,legs=N,angle=A] (C: change of heading at each corner); "
+                             "the default is alternating loops round three square corners with the default thread",
                              optional=True)
     rapid: float | None = param(None, "speed of G0 (rapid) moves; G0 is refused without it", "m/s",
                                 range=POSITIVE, optional=True)
@@ -92,10 +96,9 @@ def check(p: PathParams) -> None:
     """One tool path (file or spec) that can be read; the thread as in ``stitch``; --rapid/--ignore-z with a file."""
     from solver.studies.stitch_params import check_base
     g = given(p)
-    if p.gcode is None and p.path is None:
-        raise ParameterError("give the tool path: --gcode FILE or --path SPEC (e.g. --path "
-                             "line:length=0.2,speed=0.028)")
     exclusive(p, "gcode", "path", why="one tool path per run")
+    if p.gcode is None and not p.path:
+        raise ParameterError("--path: give a built-in path (e.g. line:length=0.2,speed=0.028) or --gcode FILE")
     for name in ("rapid", "ignore_z"):
         if name in g and p.gcode is None:
             raise ParameterError(f"--{name.replace('_', '-')} is used only with --gcode")

@@ -56,7 +56,6 @@ def test_bad_gcode_one_line_exit_2_nothing_written(tmp_path, text, extra, needle
 
 
 @pytest.mark.parametrize("args,needle", [
-    ([*THREAD], "give the tool path: --gcode FILE or --path SPEC"),
     (["--path", "line:length=0.1,speed=0.01", "--rapid", "0.1", *THREAD], "--rapid is used only with --gcode"),
     (["--path", "spiral:radius=1", *THREAD], "--path spiral:radius=1: unknown path 'spiral'"),
     (["--path", "line:length=0.1,speed=0.01", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8"],

@@ -219,9 +219,9 @@ class PathTrajectory:
             leg is its end state, the first row of the next leg is after its first step).
         bounds: row index at which each leg starts (the row before its first step) and
             the last row (m + 1 entries).
-        nozzle: (n, 2) the nozzle's position P(s) on the substrate (units of each row's leg,
-            accumulated in metres-consistent form only when all legs share R_c; the SI
-            layer recomputes it from the geometry).
+        nozzle: (n, 2) the nozzle's position P(s) on the substrate, each row in its leg's
+            units like ``u`` (at a change of height the whole path so far is rescaled; the
+            SI layer computes it from the moves' geometry instead).
         h: the RK4 step asked for.
     """
 

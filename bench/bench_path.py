@@ -136,7 +136,7 @@ def timings():
         t0 = time.perf_counter()
         res = lay(build("zigzag:corner=90,leg=6,speed=0.15,legs=100"), st)
         t.append(time.perf_counter() - t0)
-    print(f"100 moves (zigzag, v = 0.15, {res['timings']['rk4_steps']} RK4 steps) through the GM: "
+    print(f"100 moves (zigzag, v = 0.15, {res['steps']} RK4 steps) through the GM: "
           f"{min(t):.2f} / {np.median(t):.2f} / {max(t):.2f} s (min/median/max of 3, warm)")
     g = Path(tempfile.mkdtemp()) / "line.gcode"
     g.write_text("G21\nG90\nG1 X173.205 Y100 F1680\n")

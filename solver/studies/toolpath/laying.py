@@ -157,8 +157,9 @@ def lay(path: ToolPath, setup: Setup, model: str = "gm", **kw) -> dict:
     Returns:
         dict with ``segments`` and ``corners`` (lists of JSON-ready records), ``coils``,
         ``laid_length_si``, ``path_length_si``, ``duration_si``, ``U_c_si`` (the first move's),
-        ``warnings``, ``timings`` and ``laid`` (the :class:`Laid` itself, for the tables).
-        Other keyword arguments go to the model (e.g. ``u0``, the GM's start state).
+        ``steps`` (the model's time steps, if it counts them), ``warnings``, ``timings`` and
+        ``laid`` (the :class:`Laid` itself, for the tables). Other keyword arguments go
+        to the model (e.g. ``u0``, the GM's start state).
     """
     t0 = time.perf_counter()
     laid = model_function(model)(path, setup, **kw)
@@ -195,11 +196,12 @@ def lay(path: ToolPath, setup: Setup, model: str = "gm", **kw) -> dict:
         warnings.append(f"{len(unsettled)} of {len(segs)} moves are too short for the stitch to settle: "
                         f"moves {_ranges(unsettled)} (their pattern is 'not_settled')")
     timings = dict(laid.timings)
+    steps = timings.pop("rk4_steps", None)
     timings["total"] = time.perf_counter() - t0
     return {"segments": segs, "corners": crn, "coils": [c.si(sc) for c in _distinct(laid.coils)],
             "U_c_si": laid.coils[0].U_c * sc.speed, "R_c_si": laid.coils[0].R_c * sc.length,
             "laid_length_si": float(sum(s["laid_length_si"] for s in segs)),
-            "path_length_si": path.length, "duration_si": path.duration,
+            "path_length_si": path.length, "duration_si": path.duration, "steps": steps,
             "warnings": warnings, "timings": timings, "laid": laid}
 
 

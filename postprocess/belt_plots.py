@@ -8,7 +8,7 @@ Each reads the folder's files (lengths in (nu^2/g)^(1/3), times in (nu/g^2)^(1/3
   point in the nozzle frame;
 * :func:`plot_mean_radius` (``radius_profile.png``): ``radius_profile.csv``, columns z,
   a_mean (the time-averaged radius) and a_steady_coiling (steady coiling at the same H,
-  a0, U0).
+  a0, U0); written only by a run that became periodic, so the picture is optional.
 
 ``summary.json`` gives ``V`` and, when known, ``U_c``, with the thread's params.
 """
@@ -53,8 +53,14 @@ def plot_contact_orbit(folder: Path) -> Path:
     return save(fig, folder / "orbit.png")
 
 
-def plot_mean_radius(folder: Path) -> Path:
-    """``radius_profile.png``: the time-averaged a(z) against steady coiling's (seed Fig. 2)."""
+def plot_mean_radius(folder: Path) -> Path | None:
+    """``radius_profile.png``: the time-averaged a(z) against steady coiling's (seed Fig. 2).
+
+    None when the folder has no ``radius_profile.csv`` (a run that never became periodic
+    measured no average).
+    """
+    if not (Path(folder) / "radius_profile.csv").is_file():
+        return None
     folder, summ, d = load(folder, "radius_profile.csv")
     th = thread_inputs(summ)
     fig, ax = pyplot().subplots(figsize=(4.6, 5.2))

@@ -63,13 +63,17 @@ def axes_style(ax, xlabel: str, ylabel: str | None = None, legend: bool = False,
         ax.set_title(title, fontsize=9)
 
 
-def save(fig, path: Path, suptitle: str | None = None, dpi: int = 120) -> Path:
-    """Lay out, write ``path`` through a temporary file (never a half-written PNG), close."""
+def save(fig, path: Path, suptitle: str | None = None, dpi: int = 120, tight: bool = True) -> Path:
+    """Lay out, write ``path`` through a temporary file (never a half-written PNG), close.
+
+    ``tight`` False keeps the caller's placement of the axes.
+    """
     plt = pyplot()
     path = Path(path)
     if suptitle:
         fig.suptitle(suptitle, fontsize=9)
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
         fig.savefig(tmp, dpi=dpi)

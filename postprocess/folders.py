@@ -40,7 +40,8 @@ class CasePictures:
         plots: (png name, "module:function" in :mod:`postprocess`) of the matplotlib
             pictures; the function takes the folder and returns the path written, or
             None when the folder lacks the optional input of that picture.
-        renders: png names of the 3D pictures (:data:`postprocess.scenes.BUILDERS`).
+        renders: names of the 3D pictures (:data:`postprocess.scenes.BUILDERS`), drawn in a
+            child process.
     """
 
     signature: tuple[str, ...]

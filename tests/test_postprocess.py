@@ -16,7 +16,8 @@ import pytest
 
 from postprocess import CASES, UnknownFolder, identify, plot_folder
 from postprocess.dragged_plots import heel_window, track_modes
-from postprocess.render import _reason, render_in_child
+from postprocess.render import _reason, clip_polyline, corners, inside_image, overlap, plan_panel, render_in_child
+from postprocess.scenes import Scene
 from solver.framework.results import write_columns, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,6 +56,8 @@ def _pictures(case):
 
 def _is_png(path: Path) -> bool:
     return path.is_file() and path.read_bytes()[:8] == PNG and path.stat().st_size > 2000
+
+
 
 
 @pytest.fixture(scope="module")
@@ -253,6 +256,50 @@ def test_belt_contract(tmp_path):
     summary = {"V": 0.02, "U_c": 0.0525, "params": {"H": 0.8, "a0": 0.03, "U0": 0.003}}
     s = plot_folder(folder, "belt", summary)
     assert s["pictures"] == ["trace.png", "orbit.png", "radius_profile.png", "snapshot.png"], s["warnings"]
+    assert s["warnings"] == []
     for png in s["pictures"]:
         assert _is_png(folder / png), png
     assert json.loads((folder / "summary.json").read_text())["case"] == "belt"
+
+
+def _scene(thread, laid=None, **kw):
+    n = len(thread)
+    return Scene("t", np.asarray(thread, float), np.full(n, 0.01), np.linspace(0.01, 0.1, n), laid=laid,
+                 laid_radius=0.01, **kw)
+
+
+@pytest.mark.parametrize("view, region", [
+    ("oblique", [-0.05, 0.05, -0.05, 0.05, 0.0, 0.8]),        # a tall thin coil
+    ("belt", [-0.15, 1.8, -0.2, 0.2, 0.0, 1.06]),             # the belt's whole view
+    ("closeup", [-0.09, 0.45, -0.14, 0.14, 0.0, 0.38]),       # its close-up
+    ("side", [-0.3, 2.2, -0.05, 0.05, 0.0, 0.85]),            # a catenary seen from the side
+])
+def test_panel_fills_its_frame_and_labels_never_overlap(view, region):
+    """A panel at true aspect fills its frame; its axis labels are inside it, apart, 2 to 6 per axis."""
+    s = np.linspace(0, 1, 50)
+    sc = _scene(np.column_stack([0.02 * s, 0 * s, region[5] * (1 - s)]))
+    p = plan_panel(sc, region, view)
+    W, H = p.size
+    q = p.cam.pixels(corners(p.box), p.size)
+    fill = max(np.ptp(q[:, 0]) / W, np.ptp(q[:, 1]) / H)
+    assert 0.6 < fill <= 1.0 and q.min() >= 0 and q[:, 0].max() <= W and q[:, 1].max() <= H
+    labs = p.axes.labels
+    assert all(inside_image(lab, p.size) for lab in labs)
+    for i, a in enumerate(labs):
+        for b in labs[i + 1:]:
+            assert not overlap(a.bbox(), b.bbox()), (a.text, b.text)
+    ticks = [lab for lab in labs if "[" not in lab.text]
+    titles = [lab for lab in labs if "[" in lab.text]
+    assert titles and 2 * len(titles) <= len(ticks) <= 6 * len(titles)
+    assert any(t.text.startswith("z ") for t in titles)                   # the height is always labelled
+    # the same scale on the three axes: the panel's shape follows the region's, not a fixed frame
+    assert (W > H) == (view in ("belt", "side")) or view == "closeup"
+
+
+def test_clip_polyline_cuts_at_the_sides():
+    box = [0, 1, 0, 1, -1, 1]
+    runs = clip_polyline([[-1, 0.5, 0], [0.5, 0.5, 0], [0.6, 0.6, 0], [2, 0.6, 0], [3, 3, 0], [0.5, 0.2, 0]], box)
+    assert len(runs) == 2
+    assert np.allclose(runs[0][[0, -1]], [[0, 0.5, 0], [1, 0.6, 0]]) and len(runs[0]) == 4
+    assert np.allclose(runs[1], [[1, 0.76, 0], [0.5, 0.2, 0]])
+    assert clip_polyline([[-1, -1, 0], [-2, 3, 0]], box) == []

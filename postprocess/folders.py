@@ -40,8 +40,8 @@ class CasePictures:
         plots: (png name, "module:function" in :mod:`postprocess`) of the matplotlib
             pictures; the function takes the folder and returns the path written, or
             None when the folder lacks the optional input of that picture.
-        renders: names of the 3D pictures (:data:`postprocess.scenes.BUILDERS`), drawn in a
-            child process.
+        renders: names of the 3D pictures (:data:`postprocess.scenes.BUILDERS`): PNG images and
+            GIF animations (belt's ``laying.gif``), drawn in a child process.
     """
 
     signature: tuple[str, ...]
@@ -80,7 +80,7 @@ CASES: dict[str, CasePictures] = {
     "belt": CasePictures(("snapshot.csv", "trace.csv", "contact.csv"),
                          (("trace.png", "belt_plots:plot_trace"), ("orbit.png", "belt_plots:plot_contact_orbit"),
                           ("radius_profile.png", "belt_plots:plot_mean_radius")),
-                         ("snapshot.png",)),
+                         ("snapshot.png", "laying.gif")),
     "belt_ramp": CasePictures(("ramp.csv", "gm_intervals.json"),
                               (("hysteresis.png", "belt_plots:plot_ramp"),
                                ("radius_collapse.png", "belt_plots:plot_radius_collapse"))),

@@ -22,10 +22,14 @@ with the titles, one colour bar and the caption (:func:`compose`). The number of
 on each axis is chosen from its length on the screen, so that labels never overlap; an
 axis seen end-on is not labelled. When the true radius would be thinner than a few pixels
 the tube is thickened by a round factor, and the caption says so.
+
+An animation (:class:`postprocess.scenes.Animation`) is drawn frame by frame with one
+fixed camera (the nozzle's frame) and written as a GIF with Pillow (:func:`render_animation`).
 """
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import math
 import os
@@ -659,6 +663,107 @@ def render_scene(scene, path: Path) -> Path:
     return compose(plans, images, [r[0] for r in regs], scene, clim, log_c, notes, Path(path), stacked)
 
 
+# -- the animation -----------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=8)
+def _font(pt: float):
+    from matplotlib import font_manager
+    from PIL import ImageFont
+    return ImageFont.truetype(font_manager.findfont("DejaVu Sans"), int(round(pt * DPI / 72)))
+
+
+def _write(img, lab: Label, fill=(40, 40, 40, 255)) -> None:
+    """Write ``lab`` (centred at its position, rotated) on the PIL image ``img``."""
+    from PIL import Image, ImageDraw
+    font = _font(lab.size)
+    l, t, r, b = font.getbbox(lab.text)
+    tile = Image.new("L", (r - l + 4, b - t + 4), 0)
+    ImageDraw.Draw(tile).text((2 - l, 2 - t), lab.text, font=font, fill=255)
+    if lab.rotation:
+        tile = tile.rotate(lab.rotation, expand=True, resample=Image.Resampling.BICUBIC)
+    img.paste(Image.new(img.mode, tile.size, fill[:len(img.mode)]),
+              (int(round(lab.x - tile.width / 2)), int(round(lab.y - tile.height / 2))), tile)
+
+
+def _gif(frames, path: Path, fps: float) -> Path:
+    """Write RGB ``frames`` (PIL images) as a looping GIF through one shared palette (via a temporary file)."""
+    from PIL import Image
+    # one palette for every frame, from four of them (the thread's colours at different instants)
+    picks = [frames[i] for i in sorted({0, len(frames) // 3, 2 * len(frames) // 3, len(frames) - 1})]
+    probe = Image.new("RGB", (frames[0].width, len(picks) * frames[0].height))
+    for i, f in enumerate(picks):
+        probe.paste(f, (0, i * frames[0].height))
+    pal = probe.quantize(colors=160, method=Image.Quantize.MEDIANCUT)
+    q = [im.quantize(palette=pal, dither=Image.Dither.NONE) for im in frames]
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        q[0].save(tmp, format="GIF", save_all=True, append_images=q[1:], duration=int(round(1000 / fps)), loop=0,
+                  optimize=False, disposal=1)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def render_animation(anim, path: Path, supersample: float = 1.5) -> Path:
+    """Draw every frame of ``anim`` with one fixed camera and write them as a GIF.
+
+    VTK draws the geometry (at ``supersample`` times the size, then shrunk: :func:`shrink`);
+    the axis labels and the caption (the same on every frame) and the title with the time
+    are written over it with Pillow.
+    """
+    os.environ.setdefault("PYVISTA_OFF_SCREEN", "true")
+    import pyvista as pv
+    from PIL import Image
+    pv.OFF_SCREEN = True
+    panel = plan_panel(anim.scene(0), anim.box, anim.view, height_px=anim.height_px)
+    W, H = panel.size
+    caption = list(anim.caption) + [("tubes at the true radius" if panel.k == 1 else
+                                     f"tube radius drawn x{panel.k:g} (the true radius is too thin to see)")
+                                    + "; the same scale on the three axes"]
+    caption = [part for c in caption for part in _wrap(c, _font(8), W - 12)]
+    top, line = 40, 14
+    bottom = 4 + line * len(caption)
+    text = Image.new("RGBA", (W, H + top + bottom), (255, 255, 255, 0))
+    for lab in panel.axes.labels:
+        _write(text, Label(lab.x, lab.y + top, lab.text, lab.w, lab.h, lab.rotation, lab.size - 1.5))
+    for i, c in enumerate(caption):
+        _write_left(text, c, 6, H + top + 2 + line * i, 8)
+    frames = []
+    pl = plotter(panel.size, supersample)
+    try:
+        for j in range(len(anim.times)):
+            pl.clear_actors()
+            draw_panel(pl, anim.scene(j), panel, True, anim.clim, anim.log_scale, sides=12)
+            img = Image.new("RGB", text.size, "white")
+            img.paste(shrink(pl, panel.size), (0, top))
+            img.paste(text, (0, 0), text)
+            for i, t in enumerate(anim.label(j).splitlines()):
+                _write_left(img, t, 6, 4 + 17 * i, 9.5)
+            frames.append(img)
+    finally:
+        pl.close()
+    return _gif(frames, path, anim.fps)
+
+
+def _wrap(text: str, font, width: float) -> list[str]:
+    """``text`` cut into lines no wider than ``width`` pixels in ``font`` (at spaces)."""
+    lines, cur = [], ""
+    for word in text.split(" "):
+        nxt = f"{cur} {word}" if cur else word
+        if cur and font.getlength(nxt) > width:
+            lines.append(cur)
+            nxt = word
+        cur = nxt
+    return lines + [cur]
+
+
+def _write_left(img, text: str, x: float, y: float, pt: float) -> None:
+    from PIL import ImageDraw
+    ImageDraw.Draw(img).text((x, y), text, font=_font(pt), fill=(20, 20, 20, 255))
+
+
 def main(argv: list[str] | None = None) -> int:
     """The render child: draw the named 3D pictures of a results folder (exit 0 when all are drawn).
 
@@ -666,7 +771,7 @@ def main(argv: list[str] | None = None) -> int:
     input the folder lacks (its builder gives None). A picture that fails is reported on
     stderr and the others are still drawn.
     """
-    from postprocess.scenes import BUILDERS
+    from postprocess.scenes import BUILDERS, Animation
     ap = argparse.ArgumentParser(prog="python -m postprocess.render",
                                  description="Draw the 3D pictures of a results folder (off screen).")
     ap.add_argument("folder", type=Path)
@@ -684,7 +789,10 @@ def main(argv: list[str] | None = None) -> int:
             if what is None:                 # the folder lacks this picture's optional input
                 print(f"skipped {name}", flush=True)
                 continue
-            render_scene(what, ns.folder / name)
+            if isinstance(what, Animation):
+                render_animation(what, ns.folder / name)
+            else:
+                render_scene(what, ns.folder / name)
         except Exception as e:   # one picture that cannot be made does not cost the others
             traceback.print_exc(file=sys.stderr)
             print(f"{name}: {type(e).__name__}: {e}", file=sys.stderr, flush=True)

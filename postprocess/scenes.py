@@ -2,10 +2,11 @@
 
 A :class:`Scene` is plain data (numpy arrays, regions and labels); :mod:`postprocess.render`
 draws it with pyvista in a child process: the whole thread and, when the contact is much
-smaller than the whole, a close-up of the contact region beside it. Builders, one per case that has 3D
-pictures, read the folder's files and return ``{picture name: function making its Scene}``
-(made only when that picture is drawn, so that one picture's missing input does not cost
-the others; None when the folder lacks the optional input of that picture):
+smaller than the whole, a close-up of the contact region beside it. An :class:`Animation`
+is a sequence of scenes seen by one camera (a GIF). Builders, one per case that has 3D
+pictures, read the folder's files and return ``{picture name: function making its Scene or
+Animation}`` (made only when that picture is drawn, so that one picture's missing input
+does not cost the others; None when the folder lacks the optional input of that picture):
 
 * ``steady_coiling``: ``thread.png`` (the whole thread over the coil laid on the plate,
   the circle of radius R_c that the contact point traces, and a close-up of its lowest
@@ -19,16 +20,20 @@ the others; None when the folder lacks the optional input of that picture):
   (columns s, x, y, z, a, U: the hanging thread in the lab frame, nozzle at (0, 0, H)),
   ``trace.csv`` (columns t_laid, x, y, a: the laid thread in the belt frame, moved into
   the lab frame by ``summary.json["belt_travel"]``), ``contact.csv`` (the contact orbit,
-  for the close-up) and ``summary.json``.
+  for the close-up) and ``summary.json``; ``laying.gif`` (:func:`laying`: the last coiling
+  periods of the run, from ``thread.xdmf`` + ``thread.h5``, ``trace.csv`` and
+  ``contact.csv``; skipped for a folder without ``thread.xdmf``).
 """
 from __future__ import annotations
 
+import math
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import SPEED, TIME, load, thread_inputs
+from postprocess.figures import LEN, SPEED, TIME, load, thread_inputs
 from solver.framework.results import read_csv
 
 #: A close-up is drawn beside the whole when the contact region is smaller than this fraction of it.
@@ -186,7 +191,7 @@ def _laid_lab(tr: dict, travel: float) -> np.ndarray:
 
 
 def belt(folder: Path) -> dict:
-    """``snapshot.png`` of a time-dependent belt folder."""
+    """``snapshot.png`` and ``laying.gif`` of a time-dependent belt folder."""
     folder = Path(folder)
     summ, th, prof, pts = _thread(folder, "snapshot.csv")
     tr = read_csv(folder / "trace.csv")
@@ -207,7 +212,167 @@ def belt(folder: Path) -> dict:
         close_up_title="close-up: the contact region",
         notes=[f"lab frame at the last instant; the belt moves to +x at V = {summ['V']:.4g}; "
                "brown: the trace laid on the belt (all of it: trace.png)"])
-    return {"snapshot.png": lambda: keep_close_up(scene)}
+    # an older folder has no thread.xdmf: no animation (not a failure)
+    return {"snapshot.png": lambda: keep_close_up(scene),
+            "laying.gif": lambda: laying(folder) if (folder / "thread.xdmf").is_file() else None}
+
+
+def read_series(folder: Path, name: str = "thread", steps=None) -> tuple[np.ndarray, list[dict]]:
+    """The times of an XDMF time series (meshio's layout) and, for the steps asked, its point data.
+
+    Returns:
+        (all times, [{field: array} for each step of ``steps``]); ``position`` is the
+        reference line moved by ``displacement`` when the file has no ``position``.
+    """
+    import h5py
+    folder = Path(folder)
+    root = ET.parse(folder / f"{name}.xdmf").getroot()
+    grids = [g for g in root.iter("Grid") if g.find("Time") is not None]
+    times = np.array([float(g.find("Time").get("Value")) for g in grids])
+    geo = next(g for g in root.iter("Grid") if g.get("Name") == "mesh").find("Geometry/DataItem").text.strip()
+
+    def data(h5, ref):
+        return np.asarray(h5[ref.split(":", 1)[1]])
+
+    out = []
+    files: dict[str, h5py.File] = {}
+    try:
+        def h5(ref):
+            fn = ref.split(":", 1)[0]
+            if fn not in files:
+                files[fn] = h5py.File(folder / fn, "r")
+            return files[fn]
+        ref_pts = data(h5(geo), geo)
+        for k in ([] if steps is None else steps):
+            d = {a.get("Name"): data(h5(a.find("DataItem").text.strip()), a.find("DataItem").text.strip())
+                 for a in grids[k].findall("Attribute")}
+            if "position" not in d:
+                d["position"] = ref_pts + d["displacement"]
+            out.append(d)
+    finally:
+        for f in files.values():
+            f.close()
+    return times, out
+
+
+def belt_travel(tr: dict, contact: dict, V: float):
+    """How far the belt had moved at time t, from the folder's records: the function t -> travel.
+
+    A point laid by the contact at t_laid is recorded at the contact's lab position minus
+    the belt's travel then; so travel(t_laid) = x_contact(t_laid) - x_trace. Beyond the
+    records the belt moves at V.
+    """
+    ev = np.asarray(tr["event"], float) == 0 if "event" in tr else np.ones(len(tr["x"]), bool)
+    t_l = np.asarray(tr["t_laid"], float)[ev]
+    b = np.interp(t_l, contact["t"], contact["x"]) - np.asarray(tr["x"], float)[ev]
+    if t_l.size == 0:
+        return lambda t: V * np.asarray(t, float)
+    return lambda t: np.where(np.asarray(t) > t_l[-1], b[-1] + V * (np.asarray(t) - t_l[-1]),
+                              np.interp(t, t_l, b, left=b[0]))
+
+
+@dataclass
+class Animation:
+    """The laying, frame by frame: the hanging thread at each instant over the trace laid so far.
+
+    Attributes:
+        title: the first line at the top of each frame (the second is the time).
+        caption: the lines at the bottom of each frame.
+        times: (k,) the frames' times (from the start of the run's records).
+        threads, radii, colours: per frame, the thread's centreline (lab frame), radius and U.
+        trace: (m, 2) the laid thread in the belt frame; trace_t: (m,) when each point was laid.
+        travel: (k,) how far the belt had moved at each frame.
+        laid_radius: the laid thread's radius.
+        box: the region shown (fixed; the camera does not move).
+        clim, log_scale: the colour range (the same on every frame).
+    """
+
+    title: str
+    caption: list[str]
+    times: np.ndarray
+    threads: list
+    radii: list
+    colours: list
+    trace: np.ndarray
+    trace_t: np.ndarray
+    travel: np.ndarray
+    laid_radius: float
+    box: list[float]
+    clim: tuple[float, float]
+    log_scale: bool = False
+    nozzle_radius: float | None = None
+    T_c: float | None = None
+    view: str = "belt"
+    fps: float = 10.0
+    height_px: int = 420
+
+    def scene(self, j: int) -> Scene:
+        """Frame ``j``: the thread then, over the trace laid until then, moved by the belt's travel."""
+        done = self.trace_t <= self.times[j] + 1e-12
+        laid = np.column_stack([self.trace[done, 0] + self.travel[j], self.trace[done, 1], np.zeros(int(done.sum()))])
+        return Scene(self.title, self.threads[j], self.radii[j], self.colours[j], laid=laid if len(laid) > 1 else None,
+                     laid_radius=self.laid_radius, surface="belt", view=self.view, nozzle_radius=self.nozzle_radius,
+                     box=self.box)
+
+    def label(self, j: int) -> str:
+        """The title and the time of frame ``j`` (two lines)."""
+        t = float(self.times[j])
+        return f"{self.title}\nt = {t:.1f}" + (f" = {t / self.T_c:.1f} T_c" if self.T_c else "")
+
+
+def frame_steps(times: np.ndarray, span: float, most: int = 48) -> np.ndarray:
+    """Indices of the snapshots in the last ``span`` of ``times``, evenly thinned to at most ``most``.
+
+    The start of the span is left out: over a period, the frame at the start is the one at the end.
+    """
+    sel = np.nonzero(times > times[-1] - span + 1e-9)[0]
+    stride = max(1, math.ceil(len(sel) / most))
+    return sel[::-1][::stride][::-1]
+
+
+def animation_span(T_c: float | None, period: float | None, total: float, least: float = 3.0) -> float:
+    """How much of the end of a run the animation shows.
+
+    A whole number of pattern periods (so that the GIF loops without a jump), at least
+    ``least`` coiling periods; 4 T_c when the run is not periodic; never more than the run.
+    """
+    if period and period > 0 and T_c:
+        return min(total, math.ceil(least * T_c / period - 1e-9) * period)
+    return min(total, 4 * T_c) if T_c else total
+
+
+def laying(folder: Path, most: int = 48) -> Animation:
+    """The ``laying.gif`` animation of a belt folder: the end of the run (:func:`animation_span`).
+
+    The snapshots of ``thread.xdmf`` are at t - t0 (their first one is the run's start);
+    the trace laid up to each one is moved into the lab frame by the belt's travel then.
+    """
+    folder = Path(folder)
+    summ, th, prof, pts = _thread(folder, "snapshot.csv")
+    tr = read_csv(folder / "trace.csv")
+    contact = read_csv(folder / "contact.csv")
+    times, _ = read_series(folder)
+    times = times - times[0]
+    T_c = float(summ.get("T_c") or 0.0) or None
+    span = animation_span(T_c, summ.get("period") if summ.get("periodic", True) else None, float(times[-1]))
+    steps = frame_steps(times, span, most)
+    _, data = read_series(folder, steps=steps)
+    threads = [d["position"] for d in data]
+    move = belt_travel(tr, contact, float(summ["V"]))
+    t_f = times[steps]
+    trace = np.column_stack([tr["x"], tr["y"]]).astype(float)
+    travel_end = float(summ.get("belt_travel", move(times[-1])))
+    whole, _ = belt_regions(summ, np.vstack(threads + [pts]), _laid_lab(tr, travel_end), contact)
+    us = np.concatenate([d["U"] for d in data])
+    lo, hi = float(np.min(us)), float(np.max(us))
+    return Animation(
+        f"laying on the belt, H={th['H']:.3g}, V={summ['V']:.4g} [{SPEED}]"
+        + (f" = {summ['V_over_U_c']:.3g} U_c" if summ.get("V_over_U_c") else ""),
+        ["lab frame; the belt moves to +x; brown: the trace laid so far; grey: the nozzle",
+         f"colour: U [{SPEED}]; lengths in {LEN}, t in {TIME}"],
+        t_f, threads, [d["a"] for d in data], [d["U"] for d in data], trace, np.asarray(tr["t_laid"], float),
+        np.asarray(move(t_f), float), float(np.mean(tr["a"])) if "a" in tr else float(prof["a"][-1]), whole,
+        (lo, hi), bool(lo > 0 and hi > 30 * lo), nozzle_radius=float(prof["a"][0]), T_c=T_c)
 
 
 BUILDERS = {"steady_coiling": steady_coiling, "dragged_thread": dragged_thread, "belt": belt}

@@ -5,6 +5,7 @@ are written and what a failure does, not about the physics in the pictures.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -17,11 +18,12 @@ import pytest
 from postprocess import CASES, UnknownFolder, identify, plot_folder
 from postprocess.dragged_plots import heel_window, track_modes
 from postprocess.render import _reason, clip_polyline, corners, inside_image, overlap, plan_panel, render_in_child
-from postprocess.scenes import Scene
+from postprocess.scenes import Scene, animation_span, belt_travel, frame_steps
 from solver.framework.results import write_columns, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG = b"\x89PNG\r\n\x1a\n"
+GIF = b"GIF89a"
 
 #: A cheap run of every case that has pictures.
 CHEAP = {
@@ -35,6 +37,7 @@ CHEAP = {
     "gm_orbit": ["--v", "0.6"],
     "gm_sweep": ["--points", "11"],
     "gm_bifurcation": ["--depth", "0"],
+    "belt": ["--V-over-Uc", "0.3", "--periods", "1.5", "--cells", "20"],
 }
 #: A segfaulting render child (what VTK does on a machine without off-screen OpenGL).
 SEGFAULT = f"{sys.executable} -c 'import os, signal; os.kill(os.getpid(), signal.SIGSEGV)'"
@@ -58,6 +61,10 @@ def _is_png(path: Path) -> bool:
     return path.is_file() and path.read_bytes()[:8] == PNG and path.stat().st_size > 2000
 
 
+def _is_picture(path: Path) -> bool:
+    if path.suffix == ".gif":
+        return path.is_file() and path.read_bytes()[:6] == GIF and path.stat().st_size > 2000
+    return _is_png(path)
 
 
 @pytest.fixture(scope="module")
@@ -80,14 +87,17 @@ def test_replot_every_case(unplotted, case, tmp_path):
     subprocess.run(["cp", "-r", str(unplotted[case]), str(folder)], check=True)
     before = json.loads((folder / "summary.json").read_text())
     assert before["case"] == case and before["pictures"] == [] and not list(folder.glob("*.png"))
+    assert not list(folder.glob("*.gif"))
     p = _run("postprocess", str(folder))
     assert p.returncode == 0, p.stderr
     after = json.loads((folder / "summary.json").read_text())
-    # dragged_thread's a(z) picture needs the steady-coiling reference, which the default run solves
-    expected = _pictures(case)
+    # dragged_thread's a(z) picture needs the steady-coiling reference, which the default run solves;
+    # belt's a(z) needs a periodic run (the time average), which 1.5 coiling periods are not
+    expected = [p for p in _pictures(case)
+                if not (case == "belt" and p == "radius_profile.png" and not (folder / "radius_profile.csv").exists())]
     assert after["pictures"] == expected and after["warnings"] == []
     for png in expected:
-        assert _is_png(folder / png), png
+        assert _is_picture(folder / png), png
     if "files" in before:
         assert after["files"] == before["files"] + expected
     # the results themselves are untouched (only the picture bookkeeping changed)
@@ -255,11 +265,99 @@ def test_belt_contract(tmp_path):
                                                   "a_steady_coiling": 0.0101 + 0.02 * z / 0.8})
     summary = {"V": 0.02, "U_c": 0.0525, "params": {"H": 0.8, "a0": 0.03, "U0": 0.003}}
     s = plot_folder(folder, "belt", summary)
+    # without thread.xdmf (an older folder) there is no animation, and that is not a failure
     assert s["pictures"] == ["trace.png", "orbit.png", "radius_profile.png", "snapshot.png"], s["warnings"]
-    assert s["warnings"] == []
+    assert s["warnings"] == [] and not (folder / "laying.gif").exists()
     for png in s["pictures"]:
         assert _is_png(folder / png), png
     assert json.loads((folder / "summary.json").read_text())["case"] == "belt"
+
+
+def _belt_folder(folder: Path) -> dict:
+    """A synthetic belt folder with the files of the contract: a thread coiling over a belt moving at V.
+
+    thread.xdmf + thread.h5 are written the way the belt case writes them (meshio's time series,
+    the reference line (s, 0, 0) moved by ``displacement``), at 20 snapshots per coiling period.
+    """
+    import meshio
+
+    folder.mkdir()
+    H, R, W, V, n = 0.8, 0.06, 1.5, 0.03, 41
+    T_c = 2 * np.pi / W
+    s = np.linspace(0, 1, n)
+    ref = np.column_stack([s, 0 * s, 0 * s])
+
+    def thread(t):
+        r = R * s ** 4
+        return np.column_stack([r * np.cos(W * t), r * np.sin(W * t), H * (1 - s)])
+    t = np.linspace(0, 4 * T_c, 401)
+    cx, cy = R * np.cos(W * t), R * np.sin(W * t)
+    write_columns(folder / "contact.csv", {"t": t, "x": cx, "y": cy})
+    write_columns(folder / "trace.csv", {"t_laid": t, "x": cx - V * t, "y": cy, "a": 0.01 + 0 * t, "event": 0 * t})
+    end = thread(t[-1])
+    write_columns(folder / "snapshot.csv", {"s": s, "x": end[:, 0], "y": end[:, 1], "z": end[:, 2],
+                                            "a": 0.03 - 0.02 * s, "U": 0.003 + 0.05 * s})
+    cells = [("line", np.column_stack([np.arange(n - 1), np.arange(1, n)]))]
+    with contextlib.chdir(folder), meshio.xdmf.TimeSeriesWriter("thread.xdmf") as w:
+        w.write_points_cells(ref, cells)
+        for ts in np.arange(0, t[-1] + 1e-9, T_c / 20):
+            pos = thread(ts)
+            w.write_data(float(ts), point_data={"position": pos, "displacement": pos - ref, "a": 0.03 - 0.02 * s,
+                                                "U": 0.003 + 0.05 * s, "s": s})
+    return {"V": V, "U_c": 0.05, "T_c": T_c, "period": T_c, "periodic": True, "pattern": "translated_coiling",
+            "simulated_time": float(t[-1]), "belt_travel": float(V * t[-1]), "R_c": R,
+            "params": {"H": H, "a0": 0.03, "U0": 0.003}}
+
+
+def test_belt_laying_gif(tmp_path):
+    """laying.gif: skipped by --no-plots (draw=False), drawn from the folder's files, several distinct frames."""
+    from PIL import Image, ImageChops
+
+    folder = tmp_path / "belt"
+    summary = _belt_folder(folder)
+    s = plot_folder(folder, "belt", {**summary, "files": ["summary.json"]}, draw=False)
+    assert s["pictures"] == [] and not list(folder.glob("*.gif")) and s["files"] == ["summary.json"]
+    assert "laying.gif" in CASES["belt"].renders                     # drawn by `python -m postprocess`
+    drawn, warnings = render_in_child(folder, "belt", ["laying.gif"])
+    gif = folder / "laying.gif"
+    assert drawn == ["laying.gif"] and warnings == [] and _is_picture(gif) and gif.stat().st_size < 2e6
+    with Image.open(gif) as im:
+        # one pattern period (T_c) is shorter than 3 T_c: three periods, 20 snapshots each, thinned to <= 48
+        assert 30 <= im.n_frames <= 48 and im.info.get("loop") == 0
+        box = (0, 60, im.width, im.height - 60)              # the picture, not its title (the time) nor caption
+        first = im.convert("RGB").crop(box)
+        im.seek(im.n_frames // 2)
+        middle = im.convert("RGB").crop(box)
+        assert ImageChops.difference(first, middle).getbbox() is not None     # the thread moves
+
+
+@pytest.mark.slow
+def test_belt_run_replot_draws_the_animation(tmp_path):
+    """A real belt run: --no-plots writes no animation; `python -m postprocess` draws it from the files."""
+    from PIL import Image, ImageChops
+
+    out = tmp_path / "belt"
+    p = _run("solver.case", "belt", *CHEAP["belt"], "--no-plots", "--no-progress", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert not (out / "laying.gif").exists() and "laying.gif" not in s["files"] and s["pictures"] == []
+    assert "laying.gif" in _pictures("belt")
+    p = _run("postprocess", str(out))
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    gif = out / "laying.gif"
+    assert "laying.gif" in s["pictures"] and "laying.gif" in s["files"] and s["warnings"] == []
+    assert _is_picture(gif) and gif.stat().st_size < 2e6
+    with Image.open(gif) as im:
+        assert im.n_frames >= 10 and im.info.get("loop") == 0
+        box = (0, 60, im.width, im.height - 60)              # the picture, not its title (the time) nor caption
+        first = im.convert("RGB").crop(box)
+        im.seek(im.n_frames // 2)
+        middle = im.convert("RGB").crop(box)
+        assert ImageChops.difference(first, middle).getbbox() is not None     # the thread moves
+    # the snapshot beside it is the seed's view: a wide picture (the whole thread and a close-up)
+    with Image.open(out / "snapshot.png") as im:
+        assert im.width > 1.5 * im.height
 
 
 def _scene(thread, laid=None, **kw):
@@ -303,3 +401,21 @@ def test_clip_polyline_cuts_at_the_sides():
     assert np.allclose(runs[0][[0, -1]], [[0, 0.5, 0], [1, 0.6, 0]]) and len(runs[0]) == 4
     assert np.allclose(runs[1], [[1, 0.76, 0], [0.5, 0.2, 0]])
     assert clip_polyline([[-1, -1, 0], [-2, 3, 0]], box) == []
+
+
+def test_belt_travel_and_frames():
+    """The belt's travel is read back from the records (a ramped belt, not V t); frames span whole periods."""
+    t = np.linspace(0, 20, 201)
+    travel = 0.1 * t ** 2 / (1 + t)                        # any increasing travel
+    contact = {"t": t, "x": 0.05 * np.sin(t)}
+    trace = {"t_laid": t, "x": contact["x"] - travel, "y": 0 * t, "event": np.zeros_like(t)}
+    move = belt_travel(trace, contact, V=0.1)
+    assert np.allclose(move(np.array([0.0, 7.3, 20.0])), 0.1 * np.array([0.0, 7.3, 20.0]) ** 2 / (1 + np.array(
+        [0.0, 7.3, 20.0])), atol=1e-3)
+    assert np.isclose(move(21.0), move(20.0) + 0.1)        # beyond the records, at V
+    # one pattern period of 3 coiling periods is enough; a pattern of 1.2 T_c needs three periods for 3 T_c
+    assert np.isclose(animation_span(4.0, 12.0, 100.0), 12.0) and np.isclose(animation_span(4.0, 4.8, 100.0), 14.4)
+    assert animation_span(4.0, None, 100.0) == 16.0 and animation_span(4.0, 12.0, 5.0) == 5.0
+    times = np.arange(0, 50.0, 0.2)
+    k = frame_steps(times, 12.0, most=48)
+    assert k[-1] == len(times) - 1 and len(k) <= 48 and times[k[0]] > times[-1] - 12.0

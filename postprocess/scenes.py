@@ -229,25 +229,21 @@ def read_series(folder: Path, name: str = "thread", steps=None) -> tuple[np.ndar
     root = ET.parse(folder / f"{name}.xdmf").getroot()
     grids = [g for g in root.iter("Grid") if g.find("Time") is not None]
     times = np.array([float(g.find("Time").get("Value")) for g in grids])
-    geo = next(g for g in root.iter("Grid") if g.get("Name") == "mesh").find("Geometry/DataItem").text.strip()
+    geo = next(g for g in root.iter("Grid") if g.get("Name") == "mesh").find("Geometry/DataItem")
+    out: list[dict] = []
+    files: dict = {}
 
-    def data(h5, ref):
-        return np.asarray(h5[ref.split(":", 1)[1]])
+    def read(item) -> np.ndarray:
+        name, path = item.text.strip().split(":", 1)
+        if name not in files:
+            files[name] = h5py.File(folder / name, "r")
+        return np.asarray(files[name][path])
 
-    out = []
-    files: dict[str, h5py.File] = {}
     try:
-        def h5(ref):
-            fn = ref.split(":", 1)[0]
-            if fn not in files:
-                files[fn] = h5py.File(folder / fn, "r")
-            return files[fn]
-        ref_pts = data(h5(geo), geo)
-        for k in ([] if steps is None else steps):
-            d = {a.get("Name"): data(h5(a.find("DataItem").text.strip()), a.find("DataItem").text.strip())
-                 for a in grids[k].findall("Attribute")}
+        for k in steps if steps is not None else []:
+            d = {a.get("Name"): read(a.find("DataItem")) for a in grids[k].findall("Attribute")}
             if "position" not in d:
-                d["position"] = ref_pts + d["displacement"]
+                d["position"] = read(geo) + d["displacement"]
             out.append(d)
     finally:
         for f in files.values():

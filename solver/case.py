@@ -10,12 +10,13 @@ Every parameter of a case is a ``--name value`` flag generated from the case's p
 dataclass (see :mod:`solver.framework.params`); lists of numbers are written ``0.3,0.6``.
 Single-dash options with an underscore (``-snes_rtol 1e-12``, ``-snes_monitor``) are passed
 to PETSc. Exit status: 0 on success; 2 on bad input, on a results folder that may not be
-written, or on a solve that failed (one line on stderr, no traceback, no results folder
-written); 130 on Ctrl-C and 143 on SIGTERM (nothing written; a resumable case continues
-from where it stopped when run again). A run started in the background by a script (``cmd &``
-in a shell without job control) inherits SIGINT ignored, as the shell intends (the terminal's
-Ctrl-C is not for it), and leaves it ignored: stop such a run with SIGTERM (``kill PID``),
-which takes the same clean path.
+written, or on a solve that failed (one line on stderr, no traceback, nothing left behind:
+no results folder, no resume folder, none of the parent folders of ``--out`` the run
+created); 130 on Ctrl-C and 143 on SIGTERM (no results written; a resumable case keeps its
+resume folder ``.<out>.resume`` and continues from where it stopped when run again). A run
+started in the background by a script (``cmd &`` in a shell without job control) inherits
+SIGINT ignored, as the shell intends (the terminal's Ctrl-C is not for it), and leaves it
+ignored: stop such a run with SIGTERM (``kill PID``), which takes the same clean path.
 
 Results folder (``--out``, default ``out/<case>``): an existing results folder of the same
 case is replaced; anything else is refused unless ``--overwrite`` is given (see

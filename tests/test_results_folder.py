@@ -21,7 +21,12 @@ import numpy as np
 import pytest
 from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
 
+from solver.case import Terminated
+from solver.errors import ParameterError, SolveError
+from solver.framework import registry
 from solver.framework.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
+
+registry.discover()
 
 
 def _write(folder: Path, case="steady_coiling", overwrite=False, files=("summary.json", "sub/profile.csv")):
@@ -160,6 +165,130 @@ def test_an_unwritable_place_is_one_line(tmp_path, monkeypatch):
     with pytest.raises(OutputError, match="is a file, not a folder"):
         with ResultsFolder(tmp_path / "file" / "r", "steady_coiling"):
             pass
+
+
+# -- what a run that does not succeed leaves behind ----------------------------------------------------
+
+def _fail_in(out: Path, exc: BaseException, resumable=True) -> Path | None:
+    folder = ResultsFolder(out, "uc_curve", resumable=resumable)
+    with pytest.raises(type(exc)):
+        with folder as tmp:
+            (tmp / "half.csv").write_text("x")
+            if folder.resume_dir is not None:
+                (folder.resume_dir / "meta.json").write_text("{}")
+            raise exc
+    return folder.resume_dir
+
+
+@pytest.mark.parametrize("exc", [SolveError("no coil", reason="DIVERGED_DTOL"), ParameterError("bad"),
+                                 MemoryError(), RuntimeError("a bug")], ids=lambda e: type(e).__name__)
+def test_a_failed_resumable_run_removes_its_resume_folder(tmp_path, exc):
+    resume = _fail_in(tmp_path / "r", exc)
+    assert not resume.exists() and not (tmp_path / "r").exists()
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), Terminated()], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_resumable_run_keeps_its_resume_folder(tmp_path, exc):
+    resume = _fail_in(tmp_path / "r", exc)
+    assert (resume / "meta.json").is_file() and not (tmp_path / "r").exists()
+    assert _leftovers(tmp_path) == [".r.resume"]
+
+
+def test_a_failed_run_after_an_interrupted_one_removes_the_resume_folder(tmp_path):
+    _fail_in(tmp_path / "r", KeyboardInterrupt())
+    _fail_in(tmp_path / "r", SolveError("no coil"))
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("exc", [SolveError("no coil"), KeyboardInterrupt(), Terminated()],
+                         ids=["failed", "SIGINT", "SIGTERM"])
+def test_the_parents_a_run_created_are_removed_unless_it_succeeds(tmp_path, exc):
+    (tmp_path / "old").mkdir()
+    out = tmp_path / "old" / "new" / "deep" / "res"
+    _fail_in(out, exc, resumable=False)
+    assert list(tmp_path.iterdir()) == [tmp_path / "old"] and list((tmp_path / "old").iterdir()) == []
+    _write(out)                                        # a successful run keeps them
+    assert (out / MARKER).is_file()
+
+
+def test_the_parents_of_a_kept_resume_folder_stay(tmp_path):
+    out = tmp_path / "new" / "res"
+    _fail_in(out, KeyboardInterrupt())
+    assert _leftovers(out.parent) == [".res.resume"]
+    _fail_in(out, SolveError("no coil"))               # made by the first run, not this one
+    assert list(tmp_path.iterdir()) == [tmp_path / "new"] and _leftovers(out.parent) == []
+
+
+def test_a_refused_run_removes_the_parents_it_made(tmp_path, monkeypatch):
+    import tempfile
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(tempfile, "mkdtemp", denied)
+    with pytest.raises(OutputError, match="cannot write there"):
+        _write(tmp_path / "new" / "deep" / "r")
+    assert list(tmp_path.iterdir()) == []
+
+
+RESUMABLE = [n for n in registry.names() if registry.get(n).resumable]
+
+
+@pytest.fixture
+def runner(monkeypatch):
+    """``main(argv)`` of the command line, in process, with the case's ``run`` replaced by ``fake``."""
+    import dataclasses
+    import logging
+
+    from solver import case
+    root = logging.getLogger()
+    handlers, level, sigterm = list(root.handlers), root.level, signal.getsignal(signal.SIGTERM)
+
+    def run(name, fake, *args):
+        monkeypatch.setitem(registry._CASES, name, dataclasses.replace(registry.get(name), run=fake))
+        return case.main([name, "--no-progress", *map(str, args)])
+    yield run
+    root.handlers[:] = handlers
+    root.setLevel(level)
+    signal.signal(signal.SIGTERM, sigterm)
+
+
+def _saves_then(exc):
+    def run(p, ctx):
+        assert ctx.resume_dir is not None
+        (ctx.resume_dir / "item-000000.pkl").write_bytes(b"done")
+        (ctx.out / "half.csv").write_text("x")
+        raise exc
+    return run
+
+
+@pytest.mark.parametrize("name", RESUMABLE)
+def test_every_resumable_case_removes_its_resume_folder_when_it_fails(tmp_path, runner, capsys, name):
+    out = tmp_path / "new" / "res"
+    for exc in (SolveError("no coil", reason="DIVERGED_DTOL", residual=1.0, iterations=3), ParameterError("bad H")):
+        assert runner(name, _saves_then(exc), "--out", out) == 2
+        err = capsys.readouterr().err
+        assert len(error_lines(err)) == 1 and str(exc) in err
+        assert list(tmp_path.iterdir()) == [], name
+    assert runner(name, _saves_then(KeyboardInterrupt()), "--out", out) == 130
+    assert "run it again to resume" in capsys.readouterr().err
+    assert (out.parent / ".res.resume" / "item-000000.pkl").is_file() and _leftovers(out.parent) == [".res.resume"]
+    assert runner(name, _saves_then(Terminated()), "--out", out) == 143
+    assert _leftovers(out.parent) == [".res.resume"]
+
+
+@pytest.mark.slow
+def test_cli_failed_sweep_leaves_nothing(tmp_path):
+    # the runs of the report: no coil below H ~ 0.13, the sweep fails at its first point
+    (tmp_path / "old").mkdir()
+    for args, out in ((["uc_curve", "--H-min", "0.05", "--H-max", "0.5", "--points", "5"], "uc"),
+                      (["steady_coiling", "--H", "0.1"], "old/new/deep/res")):
+        p = run_case(*args, "--no-progress", out=out, cwd=tmp_path, timeout=300)
+        assert p.returncode == 2, p.stderr
+        lines = error_lines(p.stderr)
+        assert len(lines) == 1 and "no steady coiling found" in lines[0] and "Traceback" not in p.stderr
+        assert sorted(q.name for q in tmp_path.iterdir()) == ["old"], args
+        assert list((tmp_path / "old").iterdir()) == [], args
 
 
 # -- the command line ----------------------------------------------------------------------------------

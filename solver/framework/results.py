@@ -4,6 +4,9 @@ A case writes into a temporary sibling folder ``.<name>.partial-<pid>-<random>``
 it finishes is that folder renamed to its final name, so an interrupted or failed run never
 leaves a half-written results folder. Single files are also written through a temporary
 file and ``os.replace``, with the permissions a plain ``open()`` would give (the umask).
+A resumable run's ``.<name>.resume`` folder is kept only when the run is interrupted
+(``KeyboardInterrupt``); a run that fails removes it, and removes the parent folders of
+the output it created.
 
 What may be replaced. A finished results folder holds a small hidden marker,
 :data:`MARKER`, naming the case and listing the files the run wrote. A later run of the
@@ -349,8 +352,15 @@ class ResultsFolder:
         case: the name of the case (recorded in the marker; decides what may be replaced).
         overwrite: replace whatever ``final`` is (never a protected folder).
         resumable: keep a ``.<name>.resume`` folder next to ``final`` for an interrupted
-            run to continue from (removed when the run succeeds); see :attr:`resume_dir`.
+            run to continue from; see :attr:`resume_dir`. It is removed when the run
+            succeeds and when it fails (any exception but ``KeyboardInterrupt``, which
+            SIGINT and the runner's SIGTERM handler raise): only an interrupted run keeps it.
         comm: an MPI communicator; only its rank 0 touches ``final``.
+
+    The parent folders of ``final`` that do not exist are created on entry; those this run
+    created are removed again (when empty) if it does not succeed, so a failed run leaves
+    the file system as it found it. An interrupted resumable run keeps them: they hold its
+    resume folder.
     """
 
     def __init__(self, final: Path, case: str = "unnamed", *, overwrite: bool = False,
@@ -365,6 +375,8 @@ class ResultsFolder:
         self.resume_dir: Path | None = self._sibling("resume") if resumable else None
         self.tmp: Path | None = None
         self._lock = _Lock(self._sibling("lock"), self.given)
+        #: the parent folders of ``final`` this run created, outermost first
+        self._made: list[Path] = []
 
     def _cannot(self, e: OSError) -> OutputError:
         why = e.strerror or str(e)
@@ -378,13 +390,40 @@ class ResultsFolder:
     def _sibling(self, what: str) -> Path:
         return self.final.parent / f".{self.final.name}.{what}"
 
+    def _make_parents(self) -> None:
+        """Create the missing parent folders of ``final``, remembering the ones this run made."""
+        missing = []
+        for up in self.final.parents:
+            if os.path.lexists(up):
+                break
+            missing.append(up)
+        for up in reversed(missing):
+            try:
+                os.mkdir(up)
+            except FileExistsError:     # made meanwhile by someone else: not ours to remove
+                continue
+            self._made.append(up)
+
+    def _remove_parents(self) -> None:
+        """Remove the parent folders this run created, innermost first, as long as they are empty."""
+        for up in reversed(self._made):
+            try:
+                os.rmdir(up)
+            except OSError:             # not empty (a kept resume folder, another run's files): keep it
+                break
+        self._made = []
+
     def _open(self) -> Path:
         check_destination(self.given, self.case, self.overwrite)
         try:
-            self.final.parent.mkdir(parents=True, exist_ok=True)
+            self._make_parents()
             self._lock.acquire()
         except OSError as e:
+            self._remove_parents()
             raise self._cannot(e) from None
+        except BaseException:
+            self._remove_parents()
+            raise
         try:
             # again under the lock: another run may have written it meanwhile
             check_destination(self.given, self.case, self.overwrite)
@@ -394,9 +433,11 @@ class ResultsFolder:
                 self.resume_dir.mkdir(exist_ok=True)
         except OSError as e:
             self._lock.release()
+            self._remove_parents()
             raise self._cannot(e) from None
         except BaseException:
             self._lock.release()
+            self._remove_parents()
             raise
         return tmp
 
@@ -444,15 +485,26 @@ class ResultsFolder:
         if not self.root:
             shutil.rmtree(self.tmp, ignore_errors=True)
             return False
+        done = False
+        interrupted = exc_type is not None and issubclass(exc_type, KeyboardInterrupt)
         try:
             if exc_type is not None:
                 shutil.rmtree(self.tmp, ignore_errors=True)
                 return False
             try:
                 self._finish()
-            except OSError as e:
-                shutil.rmtree(self.tmp, ignore_errors=True)
-                raise self._cannot(e) from None
+            except BaseException as e:
+                shutil.rmtree(self.tmp, ignore_errors=True)     # nothing if it was renamed into place
+                interrupted = isinstance(e, KeyboardInterrupt)
+                if isinstance(e, OSError):
+                    raise self._cannot(e) from None
+                raise
+            done = True
         finally:
+            if not done and not interrupted and self.resume_dir is not None:
+                # a failed run cannot be resumed into success: nothing of it is left behind
+                shutil.rmtree(self.resume_dir, ignore_errors=True)
             self._lock.release()
+            if not done:
+                self._remove_parents()
         return False

@@ -36,6 +36,7 @@ from solver.rod.parameters import (
     DiscParams,
     ThreadParams,
     check_dragged_params,
+    check_draw_ratio,
     disc_from,
     thread_from,
 )
@@ -48,10 +49,17 @@ class DraggedParams(ThreadParams, DiscParams):
     """Parameters of the dragged-thread case."""
 
     H: float = param(0.8, "fall height (nozzle to belt)", LEN, range=H_RANGE)
-    V: float = param(1.2, "belt speed", SPEED, range=POSITIVE)
-    V_si: float | None = param(None, "belt speed (SI input, needs --nu)", "m/s", range=POSITIVE, optional=True)
+    V: float = param(1.2, "belt speed, at most 1e7 times the exit speed U0", SPEED, range=POSITIVE)
+    V_si: float | None = param(None, "belt speed (SI input, needs --nu), at most 1e7 times the exit speed",
+                               "m/s", range=POSITIVE, optional=True)
     compare_coiling: bool = param(True, "also solve steady coiling at the same H, a0, U0 (for V/U_c)")
     plots: bool = param(True, "write the PNG pictures")
+
+
+def check(p: DraggedParams) -> None:
+    """The belt cases' rules, and a belt speed within the draw ratio the solver reaches."""
+    check_dragged_params(p)
+    check_draw_ratio(p)
 
 
 def cost(p: DraggedParams) -> float:
@@ -132,5 +140,5 @@ def _report(s: dict) -> None:
 registry.register("dragged_thread", "steady thread on a moving belt: catenary, heel, contact position (FE rod)",
                   DraggedParams, run, terms=("gravity", "stretching", "bending", "twist",
                                              "inertia (optional)", "surface_tension (optional)"),
-                  check=check_dragged_params, cost=cost)
+                  check=check, cost=cost)
 

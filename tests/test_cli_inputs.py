@@ -156,6 +156,34 @@ def test_sweeps_record_no_thread_height(tmp_path):
     assert "H" not in thread_from(prm)[1]["dimensionless"]
 
 
+@pytest.mark.parametrize("args,flag,rng", [
+    (["--V", "1e6"], "--V", "(0, 30000]"),                          # the default thread: U0 = 0.003
+    (["--V", "30001"], "--V", "(0, 30000]"),
+    (["--V", "2e7", "--U0", "1"], "--V", "(0, 1e+07]"),
+    (["--V-si", "1e6", "--nu", "1"], "--V-si", "m/s"),
+])
+def test_dragged_thread_refuses_a_belt_speed_beyond_the_solver_reach(tmp_path, args, flag, rng):
+    with pytest.raises(ParameterError) as e:
+        parse_case_args(registry.get("dragged_thread"), [*args, "--out", str(tmp_path / "r")])
+    msg = str(e.value)
+    assert _names(msg, flag) and rng in msg and "draw ratio" in msg, msg
+
+
+@pytest.mark.parametrize("args", [[], ["--V", "224"], ["--V", "30000"], ["--V", "1e-6"], ["--V", "1e6", "--U0", "1"],
+                                  ["--V-si", "100", "--nu", "1"]])
+def test_dragged_thread_keeps_the_belt_speeds_that_work(tmp_path, args):
+    # 224: the reach of the continuation on the default mesh at the default thread (measured)
+    parse_case_args(registry.get("dragged_thread"), [*args, "--out", str(tmp_path / "r")])
+
+
+def test_dragged_thread_huge_speed_is_one_line_without_a_solve(tmp_path):
+    p = run_case("dragged_thread", "--V", "1e6", out=tmp_path / "res", timeout=60)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and "--V must be in (0, 30000]" in lines[0], p.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_help_of_every_case(case):
     p = run_case(case, "--help", timeout=60)

@@ -186,6 +186,42 @@ def check_dragged_params(p) -> None:
         P.exclusive(p, "V", "V_si")
 
 
+#: The largest draw ratio V/U0 (belt speed over exit speed) a steady dragged thread is solved
+#: for. The continuation in V from the free-fall speed ends where the residual's round-off floor
+#: reaches the acceptance threshold of :mod:`solver.numerics.snes`: the draw ratio it reaches is
+#: independent of H, a0 and U0 and falls as the mesh is refined near the contact (measured:
+#: V/U0 = 6e4..7.5e4 on the default 80 P3 graded mesh at H = 0.2..2, a0 = 0.01..0.1,
+#: U0 = 3e-4..1, i.e. V = 180..225 at the default thread; 3e5 with inertia; 3.6e5 on the
+#: uniform 80 P3 mesh; at most 2.5e6 on coarse uniform meshes of 20..30 P2 cells). No mesh
+#: reaches 1e7 (a thread that would arrive 3,000 times thinner than it left the nozzle):
+#: beyond it a speed is refused; below it a speed beyond the reach of the mesh in use ends in
+#: the continuation's SolveError, naming the speed reached. No lower bound: the continuation
+#: down in V stops at V = 2e-5..1e-3 depending on H and U0 (V/U0 = 1e-3..2e-2), on every mesh
+#: alike, with that SolveError.
+MAX_DRAW_RATIO = 1e7
+
+
+def check_draw_ratio(p) -> None:
+    """``--V`` (or ``--V-si``) at most :data:`MAX_DRAW_RATIO` times the thread's exit speed U0.
+
+    Raises:
+        ParameterError: naming the flag given and its range for this thread.
+    """
+    th, _ = thread_from(p)
+    hi = MAX_DRAW_RATIO * th.U0
+    if getattr(p, "V_si", None) is not None:
+        scale = Scales(p.nu, p.g).speed
+        name, value, rng, unit = "--V-si", p.V_si, Range(0.0, hi * scale, True, False), " m/s"
+        V = p.V_si / scale
+    else:
+        name, value, rng, unit = "--V", p.V, Range(0.0, hi, True, False), ""
+        V = p.V
+    if not V <= hi * (1 + 1e-6):     # the bound as printed (6 digits) is accepted
+        raise ParameterError(f"{name} must be in {rng}{unit} for this thread, got {value:g} (at most "
+                             f"{MAX_DRAW_RATIO:g} times its exit speed U0 = {th.U0:g}: no mesh reaches a steady "
+                             "dragged thread at a larger draw ratio V/U0)")
+
+
 def check_onset_params(p) -> None:
     """Cross-field rules of a case with an :class:`OnsetSearchParams` block."""
     check_dragged_params(p)

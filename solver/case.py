@@ -9,8 +9,10 @@ Examples::
 Every parameter of a case is a ``--name value`` flag generated from the case's parameter
 dataclass (see :mod:`solver.framework.params`); lists of numbers are written ``0.3,0.6``.
 Single-dash options with an underscore (``-snes_rtol 1e-12``, ``-snes_monitor``) are passed
-to PETSc. Exit status: 0 on success; 2 on bad input, on a results folder that may not be
-written, or on a solve that failed (one line on stderr, no traceback, nothing left behind:
+to PETSc. Exit status: 0 on success; 2 on bad input, on a size that cannot fit in memory
+(refused before anything is built, or the run ran out of memory: one line naming the size
+flags and the memory they need, see :mod:`solver.framework.memory`), on a results folder
+that may not be written, or on a solve that failed (one line on stderr, no traceback, nothing left behind:
 no results folder, no resume folder, none of the parent folders of ``--out`` the run
 created); 130 on Ctrl-C and 143 on SIGTERM (no results written; a resumable case keeps its
 resume folder ``.<out>.resume`` and continues from where it stopped when run again). A run
@@ -37,7 +39,7 @@ import time
 from pathlib import Path
 
 from solver.errors import ParameterError, SolveError
-from solver.framework import parallel, registry
+from solver.framework import memory, parallel, registry
 from solver.framework import params as P
 from solver.framework.results import OutputError, ResultsFolder, check_destination
 
@@ -310,6 +312,14 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
     except ParameterError as e:
         error(str(e))
         return 2
+    need = memory.need_of(prm, petsc)
+    avail = memory.available()
+    refused = memory.refusal(need, avail) if rank == 0 else None
+    if size > 1:
+        refused = comm.bcast(refused, root=0)     # all ranks stop together, or none
+    if refused:
+        error(refused)
+        return 2
     _configure_logging(ns.verbose)
     if rank == 0:
         warn = estimate_warning(spec, prm, size)
@@ -335,10 +345,13 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
     except (ParameterError, SolveError) as e:
         if isinstance(e, OutputError) and e.quiet:
             return 2
+        where = f" (MPI rank {rank})" if rank != 0 else ""
+        if isinstance(e, SolveError) and e.reason == "ALLOCATION_FAILED":
+            print(f"{prog}: error: {memory.message(need, avail)}{where}", file=sys.stderr)
+            return 2
         extra = ""
         if isinstance(e, SolveError) and e.reason:
             extra = f" [reason {e.reason}, residual {e.residual:.3e}, {e.iterations} iterations]"
-        where = f" (MPI rank {rank})" if rank != 0 else ""
         print(f"{prog}: error: {e}{extra}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
@@ -347,6 +360,12 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
             print(f"{prog}: {'terminated' if isinstance(e, Terminated) else 'interrupted'}; "
                   f"no results written{resume}", file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
+    except Exception as e:
+        if not memory.exhausted(e):
+            raise
+        where = f" (MPI rank {rank})" if rank != 0 else ""
+        print(f"{prog}: error: {memory.message(need, avail)}{where}", file=sys.stderr)
+        return 2
     if rank == 0:
         print(f"results: {ns.out}  ({time.perf_counter() - t0:.2f} s)")
     return 0

@@ -5,7 +5,10 @@ A test that is not marked ``slow`` fails when its set-up and call take longer th
 ``THREADS_SLOW_THRESHOLD_S`` overrides it, e.g. on a loaded machine), so that
 ``pytest -m "not slow"`` stays fast.
 """
+import dataclasses
+import logging
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -44,3 +47,22 @@ def pytest_runtest_makereport(item, call):
         rep.outcome = "failed"
         rep.longrepr = (f"{item.nodeid} took {took:.1f} s (set-up and call) but is not marked "
                         f"@pytest.mark.slow (threshold {limit:g} s)")
+
+
+@pytest.fixture
+def runner(monkeypatch):
+    """``runner(name, fake, *args)``: the command line's ``main([name, *args])`` in process, with the case's
+    ``run`` replaced by ``fake(params, ctx)``; the logging and SIGTERM handler it installs are restored."""
+    from solver import case
+    from solver.framework import registry
+    registry.discover()
+    root = logging.getLogger()
+    handlers, level, sigterm = list(root.handlers), root.level, signal.getsignal(signal.SIGTERM)
+
+    def run(name, fake, *args):
+        monkeypatch.setitem(registry._CASES, name, dataclasses.replace(registry.get(name), run=fake))
+        return case.main([name, "--no-progress", *map(str, args)])
+    yield run
+    root.handlers[:] = handlers
+    root.setLevel(level)
+    signal.signal(signal.SIGTERM, sigterm)

@@ -222,3 +222,128 @@ def test_absurd_sizes_are_warned_about_with_an_estimate(tmp_path, case, args):
     assert w is not None and "estimated to take about" in w and ("h" in w.split("about")[1] or "days" in w)
     prm, _, _ = parse_case_args(spec, ["--out", str(tmp_path / "r")])
     assert estimate_warning(spec, prm) is None       # the defaults run in minutes
+
+
+# -- sizes that do not fit in memory -------------------------------------------------------------------
+
+ROD_CASES = [c for c in CASES if any(f.name == "cells" for f in P.spec(registry.get(c).params))]
+
+
+def _need(case, *args, petsc=None):
+    from solver.framework import memory
+    spec = registry.get(case)
+    prm = P.make(spec.params, dict(args), [k for k, _ in args])
+    return memory.need_of(prm, petsc or {})
+
+
+def test_rod_nonzeros_are_the_jacobian_s():
+    from solver.rod.model import Thread
+    from solver.rod.parameters import rod_nonzeros
+    from solver.rod.problem import Discretisation
+    from solver.rod.scenes.dragged import DraggedThread
+    from solver.rod.scenes.steady import SteadyCoiling
+    th = Thread(H=0.8, a0=0.03, U0=0.003)
+    for prob, n in ((SteadyCoiling(th, Discretisation(n_cells=30)), 18),
+                    (DraggedThread(th, 1.2, Discretisation(n_cells=30)), 17)):
+        assert prob.bvp.n == n
+        assert int(prob.solver.A.getInfo()["nz_allocated"]) == rod_nonzeros(30, 3, n)
+
+
+@pytest.mark.parametrize("case", ROD_CASES)
+def test_every_rod_case_has_a_memory_estimate(case):
+    small, big = _need(case), _need(case, ("cells", 100000), ("degree", 6))
+    assert small is not None and small.flags == ("--cells", "--degree")
+    assert small.at_least < small.about < 1e9 and big.about > 50 * small.about
+    assert "--cells 100000 --degree 6" == big.sizes
+
+
+def test_a_size_that_cannot_fit_is_refused_with_its_need():
+    from solver.framework import memory
+    need = _need("steady_coiling", ("cells", 60000))
+    why = memory.refusal(need, (6e9, "address space left under the limit of 6 GB"))
+    assert why is not None and "--cells 60000 --degree 3" in why and "reduce --cells or --degree" in why
+    assert re.search(r"needs at least 6\.\d+ GB of memory \(about 1\d\.\d GB\)", why), why
+    assert memory.refusal(need, (20e9, "memory available on this machine")) is None
+    # an iterative solver needs no factor: the lower bound is the matrix alone
+    assert memory.refusal(_need("steady_coiling", ("cells", 60000), petsc={"pc_type": "jacobi"}),
+                          (6e9, "")) is None
+    # more nonzeros than 32-bit indices address, on any machine
+    why = memory.refusal(_need("steady_coiling", ("cells", 1000000)), (math.inf, ""))
+    assert why is not None and "nonzeros, more than PETSc's indices address" in why and "--cells" in why
+
+
+def test_out_of_memory_is_recognised():
+    from petsc4py import PETSc
+
+    from solver.errors import SolveError
+    from solver.framework import memory
+    assert memory.exhausted(MemoryError())
+    assert memory.exhausted(PETSc.Error(55))
+    assert memory.exhausted(RuntimeError("Failed to successfully call PETSc function 'MatXIJSetPreallocation'. "
+                                         "PETSc error code is: 55, Out of memory"))
+    for e in (RuntimeError("Failed ... PETSc error code is: 63, Argument out of range"), PETSc.Error(76),
+              SolveError("no coil"), ValueError("x"), KeyboardInterrupt()):
+        assert not memory.exhausted(e), e
+
+
+def _raises(exc):
+    def run(p, ctx):
+        (ctx.out / "half.csv").write_text("x")
+        raise exc
+    return run
+
+
+@pytest.mark.parametrize("exc", ["MemoryError", "PETSc55", "dolfinx55", "allocation"])
+@pytest.mark.parametrize("case", ["steady_coiling", "dragged_thread", "uc_curve", "belt"])
+def test_running_out_of_memory_is_one_line_naming_the_sizes(tmp_path, runner, capsys, case, exc):
+    from petsc4py import PETSc
+
+    from solver.errors import SolveError
+    e = {"MemoryError": MemoryError(), "PETSc55": PETSc.Error(55),
+         "dolfinx55": RuntimeError("Failed to successfully call PETSc function 'MatXIJSetPreallocation'. "
+                                   "PETSc error code is: 55, Out of memory"),
+         "allocation": SolveError("could not allocate the Newton system (x); reduce --cells or --degree",
+                                  "ALLOCATION_FAILED")}[exc]
+    assert runner(case, _raises(e), "--cells", "300", "--out", tmp_path / "new" / "r") == 2
+    err = capsys.readouterr().err
+    lines = error_lines(err)
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert "out of memory with --cells 300 --degree 3 (this size needs about" in lines[0], err
+    assert "reduce --cells or --degree" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_other_errors_are_not_taken_for_memory(tmp_path, runner):
+    with pytest.raises(ZeroDivisionError):
+        runner("steady_coiling", _raises(ZeroDivisionError()), "--out", tmp_path / "r")
+    assert list(tmp_path.iterdir()) == []
+
+
+def _address_space(limit: int):
+    import resource
+    return lambda: resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+
+@pytest.mark.parametrize("args", [["steady_coiling", "--cells", "1000000"], ["uc_curve", "--cells", "1000000"],
+                                  ["dragged_thread", "--cells", "1000000"], ["belt", "--cells", "100000"]])
+def test_a_size_beyond_the_memory_is_refused_before_anything_runs(tmp_path, args):
+    # under a 6 GB address-space limit (prlimit --as=6000000000), as a user with a quota would run
+    p = run_case(*args, out=tmp_path / "res", timeout=60, preexec_fn=_address_space(6_000_000_000))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and f"--cells {args[2]} --degree 3 needs at least" in lines[0], p.stderr
+    assert "GB address space left under the limit of 6 GB" in lines[0] and "about" in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["steady_coiling", "uc_curve"])
+def test_running_out_of_memory_for_real_is_one_line(tmp_path, case):
+    # 10,000 P3 cells need about 2.3 GB: under a 1.5 GB address space PETSc's LU runs out
+    p = run_case(case, "--cells", "10000", "--no-progress", out=tmp_path / "new" / "res", timeout=300,
+                 preexec_fn=_address_space(1_500_000_000))
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and "out of memory with --cells 10000 --degree 3 (this size needs about" in lines[0], \
+        p.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -234,25 +234,6 @@ def test_a_refused_run_removes_the_parents_it_made(tmp_path, monkeypatch):
 RESUMABLE = [n for n in registry.names() if registry.get(n).resumable]
 
 
-@pytest.fixture
-def runner(monkeypatch):
-    """``main(argv)`` of the command line, in process, with the case's ``run`` replaced by ``fake``."""
-    import dataclasses
-    import logging
-
-    from solver import case
-    root = logging.getLogger()
-    handlers, level, sigterm = list(root.handlers), root.level, signal.getsignal(signal.SIGTERM)
-
-    def run(name, fake, *args):
-        monkeypatch.setitem(registry._CASES, name, dataclasses.replace(registry.get(name), run=fake))
-        return case.main([name, "--no-progress", *map(str, args)])
-    yield run
-    root.handlers[:] = handlers
-    root.setLevel(level)
-    signal.signal(signal.SIGTERM, sigterm)
-
-
 def _saves_then(exc):
     def run(p, ctx):
         assert ctx.resume_dir is not None

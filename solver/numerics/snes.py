@@ -91,8 +91,11 @@ class SNESSolver:
         try:
             self.b = fpetsc.create_vector(F)
             self.A = fpetsc.create_matrix(J)
-        except (PETSc.Error, MemoryError) as e:
-            raise SolveError(f"could not allocate the Newton system ({e}); reduce --cells or --degree",
+        except (PETSc.Error, MemoryError, RuntimeError) as e:
+            # dolfinx's C++ layer raises RuntimeError ("... PETSc error code is: 55, Out of memory"),
+            # petsc4py PETSc.Error with a multi-line traceback: one line of it
+            why = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise SolveError(f"could not allocate the Newton system ({why}); reduce --cells or --degree",
                              "ALLOCATION_FAILED") from None
         self.x = petsc_vec(self.u).copy()
         n = max(self.b.getSize(), 1)

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 from solver.framework import params as P
+from solver.framework.memory import Need
 from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
 from solver.framework.units import Scales, to_dimensionless
 from solver.rod.model import CONTACT_MODELS, Thread
@@ -62,6 +63,28 @@ class ThreadParams:
     rho: float = param(1000.0, "density (only with --gamma-si)", "kg/m^3", range=POSITIVE)
 
 
+#: Peak memory of a steady-coiling run per nonzero of its Jacobian, and the rest of the
+#: process (Python, dolfinx, the compiled forms), measured (VmHWM, -snes_max_it 1, 18
+#: components): 55, 47, 45, 43 bytes per nonzero at degree 1, 2, 3, 6 (2,500..20,000 cells;
+#: 2.26 GB at 10,000 P3 cells, 4.40 GB at 20,000), on top of 110 MB. The Jacobian itself
+#: takes 12 bytes per nonzero (value and column index), and its LU factor (the default
+#: direct solver) at least as much again.
+BYTES_PER_NONZERO = 48.0
+BASE_BYTES = 110e6
+
+
+def rod_nonzeros(cells: int, degree: int, components: int) -> int:
+    """Nonzeros of the Jacobian of a rod problem: ``components`` continuous P_k fields on ``cells`` cells.
+
+    A dof at an interior vertex couples with the 2k + 1 nodes of its two cells, one at an
+    end vertex with k + 1, one inside a cell with that cell's k + 1; every pair of components
+    couples (checked: 4,860,324 for 1,000 P3 cells of the 18 steady-coiling components).
+    """
+    C, k = int(cells), int(degree)
+    per_component = (C - 1) * (2 * k + 1) + 2 * (k + 1) + C * (k - 1) * (k + 1)
+    return components**2 * per_component
+
+
 @dataclass(frozen=True)
 class DiscParams:
     """Mesh and element."""
@@ -76,6 +99,23 @@ class DiscParams:
                                   range=Range(0, 1e3, False, False))
     grading_nozzle_width: float = param(0.1, "width of the nozzle's refined zone, fraction of the length",
                                         range=Range(0, 1, True, False))
+
+    def memory_need(self, petsc_options=None) -> Need:
+        """The memory of one rod Newton system at these sizes (:mod:`solver.framework.memory`).
+
+        ``about``: the measured peak of steady coiling (18 components), :data:`BASE_BYTES` +
+        :data:`BYTES_PER_NONZERO` per Jacobian nonzero; a case that holds several systems
+        (a reference solve, an eigenproblem, time stepping) needs more. ``at_least``: the
+        Jacobian of the smallest rod scene (17 components, 12 bytes per nonzero) and, with
+        the default direct solver, its LU factor without any fill-in (as much again).
+        """
+        opts = petsc_options or {}
+        direct = opts.get("pc_type", "lu") in ("lu", "cholesky")
+        nnz = rod_nonzeros(self.cells, self.degree, 18)
+        least = rod_nonzeros(self.cells, self.degree, 17)
+        return Need(sizes=f"--cells {self.cells} --degree {self.degree}", flags=("--cells", "--degree"),
+                    about=BASE_BYTES + BYTES_PER_NONZERO * nnz, at_least=(24.0 if direct else 12.0) * least,
+                    nonzeros=least)
 
 
 @dataclass(frozen=True)

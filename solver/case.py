@@ -346,7 +346,7 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
         if isinstance(e, OutputError) and e.quiet:
             return 2
         where = f" (MPI rank {rank})" if rank != 0 else ""
-        if isinstance(e, SolveError) and e.reason == "ALLOCATION_FAILED":
+        if isinstance(e, SolveError) and (e.reason == "ALLOCATION_FAILED" or memory.exhausted(e)):
             print(f"{prog}: error: {memory.message(need, avail)}{where}", file=sys.stderr)
             return 2
         extra = ""

@@ -281,8 +281,10 @@ def test_out_of_memory_is_recognised():
     assert memory.exhausted(PETSc.Error(55))
     assert memory.exhausted(RuntimeError("Failed to successfully call PETSc function 'MatXIJSetPreallocation'. "
                                          "PETSc error code is: 55, Out of memory"))
+    assert memory.exhausted(SolveError("time step from t=1 failed in PETSc TS (error code 55; last step 0.1)"))
     for e in (RuntimeError("Failed ... PETSc error code is: 63, Argument out of range"), PETSc.Error(76),
-              SolveError("no coil"), ValueError("x"), KeyboardInterrupt()):
+              SolveError("no coil"), SolveError("failed in PETSc TS (error code 550)"), ValueError("x"),
+              KeyboardInterrupt()):
         assert not memory.exhausted(e), e
 
 
@@ -293,7 +295,7 @@ def _raises(exc):
     return run
 
 
-@pytest.mark.parametrize("exc", ["MemoryError", "PETSc55", "dolfinx55", "allocation"])
+@pytest.mark.parametrize("exc", ["MemoryError", "PETSc55", "dolfinx55", "allocation", "TS55"])
 @pytest.mark.parametrize("case", ["steady_coiling", "dragged_thread", "uc_curve", "belt"])
 def test_running_out_of_memory_is_one_line_naming_the_sizes(tmp_path, runner, capsys, case, exc):
     from petsc4py import PETSc
@@ -303,7 +305,9 @@ def test_running_out_of_memory_is_one_line_naming_the_sizes(tmp_path, runner, ca
          "dolfinx55": RuntimeError("Failed to successfully call PETSc function 'MatXIJSetPreallocation'. "
                                    "PETSc error code is: 55, Out of memory"),
          "allocation": SolveError("could not allocate the Newton system (x); reduce --cells or --degree",
-                                  "ALLOCATION_FAILED")}[exc]
+                                  "ALLOCATION_FAILED"),
+         "TS55": SolveError("time step from t=0.5 failed in PETSc TS (error code 55; last step 0.01, 0 rejected "
+                            "attempts)", "-1")}[exc]
     assert runner(case, _raises(e), "--cells", "300", "--out", tmp_path / "new" / "r") == 2
     err = capsys.readouterr().err
     lines = error_lines(err)

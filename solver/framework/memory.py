@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 import resource
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +33,7 @@ INDEX_LIMIT_32 = 2**31 - 1
 
 @dataclass(frozen=True)
 class Need:
-    """The memory a run of given sizes needs.
+    """The memory one process of a run of given sizes needs (each --workers process or MPI rank its own).
 
     Attributes:
         sizes: the size flags as given, e.g. ``"--cells 1000000 --degree 3"``.
@@ -131,9 +132,10 @@ def exhausted(e: BaseException) -> bool:
     """Whether an exception means the process ran out of memory.
 
     ``MemoryError`` (Python, numpy, and ``std::bad_alloc`` of C++ code), PETSc's error code
-    55 (``PETSC_ERR_MEM``) in petsc4py's ``PETSc.Error`` or in the ``RuntimeError`` of
-    dolfinx's C++ layer ("PETSc error code is: 55"), and a PETSc error raised in
-    ``PetscMalloc`` (PETSc 3.18 may report such a failure under another code, measured: 10).
+    55 (``PETSC_ERR_MEM``) in petsc4py's ``PETSc.Error``, in the ``RuntimeError`` of
+    dolfinx's C++ layer ("PETSc error code is: 55") or quoted by a ``SolveError`` ("error
+    code 55"), and a PETSc error raised in ``PetscMalloc`` (PETSc 3.18 may report such a
+    failure under another code, measured: 10).
     """
     if isinstance(e, MemoryError):
         return True
@@ -142,8 +144,12 @@ def exhausted(e: BaseException) -> bool:
     if getattr(e, "ierr", None) == 55:
         return True
     text = str(e)
-    return ("PETSc error code is: 55" in text or "Out of memory" in text or "out of memory" in text
-            or "PetscMalloc" in text)
+    return bool(_OOM.search(text))
+
+
+# "PETSc error code is: 55" (dolfinx), "error code 55" (petsc4py, and the solvers' SolveErrors
+# that quote it), PETSc's "Out of memory", a traceback through PetscMalloc
+_OOM = re.compile(r"error code (is: )?55\b|[Oo]ut of memory|PetscMalloc")
 
 
 def message(need: Need | None, avail: tuple[float, str] | None = None) -> str:

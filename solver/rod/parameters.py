@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 from solver.framework import params as P
+from solver.framework.memory import Need
 from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
 from solver.framework.units import Scales, to_dimensionless
 from solver.rod.model import CONTACT_MODELS, Thread
@@ -62,6 +63,28 @@ class ThreadParams:
     rho: float = param(1000.0, "density (only with --gamma-si)", "kg/m^3", range=POSITIVE)
 
 
+#: Peak memory of a steady-coiling run per nonzero of its Jacobian, and the rest of the
+#: process (Python, dolfinx, the compiled forms), measured (VmHWM, -snes_max_it 1, 18
+#: components): 55, 47, 45, 43 bytes per nonzero at degree 1, 2, 3, 6 (2,500..20,000 cells;
+#: 2.26 GB at 10,000 P3 cells, 4.40 GB at 20,000), on top of 110 MB. The Jacobian itself
+#: takes 12 bytes per nonzero (value and column index), and its LU factor (the default
+#: direct solver) at least as much again.
+BYTES_PER_NONZERO = 48.0
+BASE_BYTES = 110e6
+
+
+def rod_nonzeros(cells: int, degree: int, components: int) -> int:
+    """Nonzeros of the Jacobian of a rod problem: ``components`` continuous P_k fields on ``cells`` cells.
+
+    A dof at an interior vertex couples with the 2k + 1 nodes of its two cells, one at an
+    end vertex with k + 1, one inside a cell with that cell's k + 1; every pair of components
+    couples (checked: 4,860,324 for 1,000 P3 cells of the 18 steady-coiling components).
+    """
+    C, k = int(cells), int(degree)
+    per_component = (C - 1) * (2 * k + 1) + 2 * (k + 1) + C * (k - 1) * (k + 1)
+    return components**2 * per_component
+
+
 @dataclass(frozen=True)
 class DiscParams:
     """Mesh and element."""
@@ -76,6 +99,23 @@ class DiscParams:
                                   range=Range(0, 1e3, False, False))
     grading_nozzle_width: float = param(0.1, "width of the nozzle's refined zone, fraction of the length",
                                         range=Range(0, 1, True, False))
+
+    def memory_need(self, petsc_options=None) -> Need:
+        """The memory of one rod Newton system at these sizes (:mod:`solver.framework.memory`).
+
+        ``about``: the measured peak of steady coiling (18 components), :data:`BASE_BYTES` +
+        :data:`BYTES_PER_NONZERO` per Jacobian nonzero; a case that holds several systems
+        (a reference solve, an eigenproblem, time stepping) needs more. ``at_least``: the
+        Jacobian of the smallest rod scene (17 components, 12 bytes per nonzero) and, with
+        the default direct solver, its LU factor without any fill-in (as much again).
+        """
+        opts = petsc_options or {}
+        direct = opts.get("pc_type", "lu") in ("lu", "cholesky")
+        nnz = rod_nonzeros(self.cells, self.degree, 18)
+        least = rod_nonzeros(self.cells, self.degree, 17)
+        return Need(sizes=f"--cells {self.cells} --degree {self.degree}", flags=("--cells", "--degree"),
+                    about=BASE_BYTES + BYTES_PER_NONZERO * nnz, at_least=(24.0 if direct else 12.0) * least,
+                    nonzeros=least)
 
 
 @dataclass(frozen=True)
@@ -184,6 +224,42 @@ def check_dragged_params(p) -> None:
         if p.nu is None:
             raise ParameterError("--V-si needs --nu (the speed scale is (nu g)^(1/3))")
         P.exclusive(p, "V", "V_si")
+
+
+#: The largest draw ratio V/U0 (belt speed over exit speed) a steady dragged thread is solved
+#: for. The continuation in V from the free-fall speed ends where the residual's round-off floor
+#: reaches the acceptance threshold of :mod:`solver.numerics.snes`: the draw ratio it reaches is
+#: independent of H, a0 and U0 and falls as the mesh is refined near the contact (measured:
+#: V/U0 = 6e4..7.5e4 on the default 80 P3 graded mesh at H = 0.2..2, a0 = 0.01..0.1,
+#: U0 = 3e-4..1, i.e. V = 180..225 at the default thread; 3e5 with inertia; 3.6e5 on the
+#: uniform 80 P3 mesh; at most 2.5e6 on coarse uniform meshes of 20..30 P2 cells). No mesh
+#: reaches 1e7 (a thread that would arrive 3,000 times thinner than it left the nozzle):
+#: beyond it a speed is refused; below it a speed beyond the reach of the mesh in use ends in
+#: the continuation's SolveError, naming the speed reached. No lower bound: the continuation
+#: down in V stops at V = 2e-5..1e-3 depending on H and U0 (V/U0 = 1e-3..2e-2), on every mesh
+#: alike, with that SolveError.
+MAX_DRAW_RATIO = 1e7
+
+
+def check_draw_ratio(p) -> None:
+    """``--V`` (or ``--V-si``) at most :data:`MAX_DRAW_RATIO` times the thread's exit speed U0.
+
+    Raises:
+        ParameterError: naming the flag given and its range for this thread.
+    """
+    th, _ = thread_from(p)
+    hi = MAX_DRAW_RATIO * th.U0
+    if getattr(p, "V_si", None) is not None:
+        scale = Scales(p.nu, p.g).speed
+        name, value, rng, unit = "--V-si", p.V_si, Range(0.0, hi * scale, True, False), " m/s"
+        V = p.V_si / scale
+    else:
+        name, value, rng, unit = "--V", p.V, Range(0.0, hi, True, False), ""
+        V = p.V
+    if not V <= hi * (1 + 1e-6):     # the bound as printed (6 digits) is accepted
+        raise ParameterError(f"{name} must be in {rng}{unit} for this thread, got {value:g} (at most "
+                             f"{MAX_DRAW_RATIO:g} times its exit speed U0 = {th.U0:g}: no mesh reaches a steady "
+                             "dragged thread at a larger draw ratio V/U0)")
 
 
 def check_onset_params(p) -> None:

@@ -4,9 +4,10 @@
 solves the steady coil (FE rod, quasi-static, glued contact) over ``--H-points`` heights by
 natural continuation from the top down (:func:`solver.studies.stitch.coil_curve`), runs the
 geometrical model's up and down sweeps once on ``--gm-points`` values of v = V/U_c
-(:class:`solver.studies.stitch.GMTable`), and then reads each map point off them: v = V/U_c(H) is
+(:class:`solver.studies.stitch_table.GMTable`), and then reads each map point off them: v = V/U_c(H) is
 looked up in the up sweep (the pattern a belt brought up to speed lays), its period and
-width interpolated within the pattern's run, and converted to SI (:func:`solver.studies.stitch.stitch_si`).
+width interpolated within the pattern's run, and converted to SI
+(:func:`solver.studies.stitch_table.stitch_si`).
 The pattern boundaries are thus U_c(H) times the sweep's, resolved to half the sweep's step
 in v and to the map's grid in V. Where the down sweep lays another pattern, both coexist
 (hysteresis): ``coexisting_pattern`` names it.
@@ -74,7 +75,8 @@ def run(p: StitchMapParams, ctx: registry.RunContext) -> dict:
     from solver.framework.units import Scales
     from solver.gm.cli import law_from
     from solver.rod.parameters import disc_from, thread_from
-    from solver.studies.stitch import GMTable, coil_curve, groups, inertia_ratio, stitch_si, thin_ice
+    from solver.studies.stitch import coil_curve, groups, inertia_ratio, thin_ice
+    from solver.studies.stitch_table import GMTable, stitch_si
 
     t0 = time.perf_counter()
     th, record = thread_from(p)

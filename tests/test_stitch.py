@@ -1,4 +1,4 @@
-"""The SI stitch predictor (``stitch``, ``stitch_map``, :mod:`solver.studies.stitch`): units, lookups, design.
+"""The SI stitch predictor (``stitch``, ``stitch_map``, :mod:`solver.studies.stitch*`): units, lookups, design.
 
 Runs are kept cheap: 30 P3 cells (U_c to about 1e-8 against 160 cells), GM sweeps on 41
 or 101 values of v, no inertia check unless it is the point of the test.
@@ -33,7 +33,7 @@ def run_here(case, args, out):
 @pytest.fixture(scope="module")
 def table():
     from solver.gm.curvature import seed_law
-    from solver.studies.stitch import GMTable
+    from solver.studies.stitch_table import GMTable
     return GMTable(seed_law(), 201)   # stitch's default grid, step 0.005
 
 

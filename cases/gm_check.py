@@ -79,9 +79,8 @@ def _H_of(summ: dict):
 
 def read_kappa_fit(folder: str) -> dict:
     """b, H and the tabulated law of a kappa_fit folder (``ParameterError`` naming ``--kappa-fit``)."""
-    from cases.kappa_fit import TABLE_FILE
     from solver.gm.cli import law_from
-    from solver.studies.kappa import read_summary
+    from solver.studies.kappa import TABLE_FILE, read_summary
     try:
         summ = read_summary(Path(folder), "kappa_fit")
     except ValueError as e:

@@ -19,8 +19,8 @@ Without ``--runs`` the case runs the belt simulations itself: translated coiling
 thread ``--H``, ``--a0``, ``--U0`` (default the seed's H = 0.6) at the belt speeds
 ``--v-list`` (V/U_c, default 0.05, 0.1, 0.15, 0.2; at H = 0.6 the run at 0.3 touches down
 after the start-up and then chatters between rolls and unsticks, see docs/belt.md), each from
-the steady coil as ``belt`` does,
-measured on ``--measure-periods`` periods; their folders are kept under ``runs/`` of the
+the steady coil as ``belt`` does, measured on ``--measure-periods`` periods
+(:func:`solver.studies.kappa_runs.belt_runs`); their folders are kept under ``runs/`` of the
 results folder. A run that does not settle onto translated coiling is left out of the fit
 (with a warning naming its pattern).
 
@@ -48,9 +48,7 @@ from postprocess import plot_folder
 from solver.framework import registry
 from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import LEN, BeltThreadParams, check_belt_params
-
-#: the file gm_check and gm_orbit --kappa-table read
-TABLE_FILE = "kappa_table.csv"
+from solver.studies.kappa import TABLE_FILE
 
 
 @dataclass(frozen=True)
@@ -124,52 +122,18 @@ def check(p: KappaFitParams) -> None:
             raise ParameterError(f"--runs {e}") from None
 
 
-def simulate(p: KappaFitParams, ctx: registry.RunContext) -> tuple[list[Path], list[str]]:
-    """The belt runs of --v-list, each written as a belt folder under ``runs/``; (folders, warnings)."""
-    from tqdm import tqdm
-
-    from solver.errors import SolveError
-    from solver.rod.parameters import disc_from, thread_from
-    from solver.rod.scenes import belt_io
-    from solver.rod.scenes.belt import BeltOptions
-
-    th, record = thread_from(p)
-    ref = belt_io.prepare(th, disc_from(p), ctx.petsc_options)
-    folders, warnings = [], []
-    vs = speeds(p)
-    bar = tqdm(total=len(vs), disable=not ctx.progress, desc="kappa_fit runs", unit="run")
-    for v in vs:
-        try:
-            sim, run = belt_io.run_belt(ref, v * ref.U_c, options=BeltOptions(tol=p.tol, order=3,
-                                                                              measure_periods=p.measure_periods),
-                                        t_max=p.periods * ref.T_c, petsc_options=ctx.petsc_options)
-        except SolveError as e:
-            # one run that cannot go on is left out of the fit (said so), the others still fit
-            warnings.append(f"V/U_c = {v:g}: the belt run stopped ({e}): left out of the fit")
-            bar.update(1)
-            continue
-        folder = ctx.out / "runs" / f"v{v:.4f}"
-        params = {**as_dict(p), **record, "V": v * ref.U_c, "V_over_Uc": v}
-        belt_io.write_case_folder(folder, sim, run, ref, params, {"case": "belt", "params": params}, draw=False)
-        bar.update(1)
-        if run.pattern != "translated_coiling":
-            warnings.append(f"V/U_c = {v:g}: the run settled onto {run.pattern!r} ({run.reason}), not translated "
-                            "coiling: left out of the fit")
-            continue
-        folders.append(folder)
-    bar.close()
-    if not folders:
-        raise SolveError("kappa_fit: no run settled onto translated coiling (" + "; ".join(warnings) + ")")
-    return folders, warnings
-
-
 def run(p: KappaFitParams, ctx: registry.RunContext) -> dict:
     """Fit the runs of ``--runs`` (or of the simulations) and write the results."""
     from solver.studies.kappa import fit_folders
     t0 = time.perf_counter()
     warnings = []
     if p.runs is None:
-        folders, warnings = simulate(p, ctx)
+        from solver.rod.parameters import disc_from, thread_from
+        from solver.studies.kappa_runs import belt_runs
+        th, record = thread_from(p)
+        folders, warnings = belt_runs(th, disc_from(p), speeds(p), ctx.out / "runs", {**as_dict(p), **record},
+                                      tol=p.tol, measure_periods=p.measure_periods, periods=p.periods,
+                                      petsc_options=ctx.petsc_options, progress=ctx.progress)
     else:
         folders = run_folders(p)
     try:

@@ -83,6 +83,9 @@ TABLE_RIDGE = 1e-5
 TABLE_R_MAX = 3.0
 TABLE_NR = 30
 TABLE_NPHI = 48
+#: the file of a kappa_fit folder that holds the tabulated law (gm_check reads it; so does
+#: ``gm_orbit --kappa-table``)
+TABLE_FILE = "kappa_table.csv"
 #: samples where sqrt(r) |1 + A r| is below this are left out of the collapse statistic
 #: (the rescaled curvature divides by it)
 COLLAPSE_MIN_SCALE = 0.05

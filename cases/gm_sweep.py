@@ -92,7 +92,7 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     started again with the same parameters continues where it stopped.
     """
     from solver.framework.results import write_columns, write_json
-    from solver.gm.analysis import intervals, sweep
+    from solver.gm.analysis import down_start, intervals, sweep
     from solver.gm.cli import law_from
 
     law = law_from(p)
@@ -133,7 +133,7 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
     n_dn = len(rows["down"])
     if n_dn < p.points:
         # first down value: from the last up orbit; on resuming: from the saved state
-        start = _down_start(rows["up"][-1]) if n_dn == 0 else np.array(st["u_next"], float)
+        start = down_start(rows["up"][-1].data) if n_dn == 0 else np.array(st["u_next"], float)
         sweep(vs[::-1][n_dn:], law, start, h=p.h, progress=tick, on_record=saver("down"))
     wall = time.perf_counter() - t0
     if bar is not None:
@@ -150,18 +150,6 @@ def run(p: GMSweepParams, ctx: registry.RunContext) -> dict:
                    resumed_values=resumed)
     write_json(ctx.out / "params.json", as_dict(p))
     return plot_folder(ctx.out, "gm_sweep", summary, draw=p.plots)
-
-
-def _down_start(last_up: _Row) -> np.ndarray:
-    """The state the down sweep starts from: the last up orbit, kicked off the axis."""
-    d = last_up.data
-    if np.isfinite(d.get("x0", np.nan)):
-        start = np.array([d["x0"], d["y0"], d["theta0"]], float)
-    else:
-        start = np.array([1.0, 0.0, np.pi])
-    # leave the straight pattern's invariant line (y = 0, theta = pi) by a visible kick
-    start[1] += 1e-2
-    return start
 
 
 registry.register("gm_sweep", "geometrical model: quasi-static sweeps of v up and down (patterns, hysteresis)",

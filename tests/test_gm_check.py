@@ -85,7 +85,7 @@ def test_rod_column_and_absent_sources(seed_runs):
 
 
 def test_transitions_and_the_absent_rod_column():
-    from cases.gm_check import table_rows, transitions
+    from solver.studies.gm_check import table_rows, transitions
     iv = {"up": [["a", 0.0, 0.2], ["b", 0.25, 0.4], ["a", 0.45, 0.5], ["b", 0.55, 0.6]],
           "down": [["a", 0.0, 0.1], ["b", 0.15, 0.6]]}
     tr = transitions(iv)

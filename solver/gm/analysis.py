@@ -3,6 +3,7 @@ r"""Sweeps and bifurcation diagrams of the geometrical model (the seed's Fig. 5c
 * :func:`sweep`: quasi-static sweep of v; each value starts from the orbit found at the
   previous one (plus a 1e-6 kick, standing for noise, so that a symmetric orbit that lost
   its stability is left), settles onto the attractor and refines it.
+* :func:`down_start`: where the sweep back down starts, from the last orbit of the sweep up.
 * :func:`intervals`: the runs of equal pattern along a sweep, as ``[pattern, v_lo, v_hi]``.
 * :func:`diagram`: all periodic branches reachable from the attractors, continued in v
   (:mod:`solver.gm.continuation`), their bifurcations located, and the branches born at
@@ -105,6 +106,20 @@ def sweep(vs: Sequence[float], law: CurvatureLaw | None = None, u_start=None, *,
         if progress:
             progress()
     return out
+
+
+def down_start(row: dict) -> np.ndarray:
+    """The state a down sweep starts from: the last up orbit (its :meth:`SweepRecord.row`), kicked off the axis.
+
+    Without an orbit there (the straight pattern at v = 1) it is the straight pattern's state.
+    """
+    if np.isfinite(row.get("x0", np.nan)):
+        start = np.array([row["x0"], row["y0"], row["theta0"]], float)
+    else:
+        start = np.array([1.0, 0.0, np.pi])
+    # leave the straight pattern's invariant line (y = 0, theta = pi) by a visible kick
+    start[1] += 1e-2
+    return start
 
 
 def intervals(records: Sequence[SweepRecord]) -> list:

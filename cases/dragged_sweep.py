@@ -8,7 +8,8 @@ folds in V (the CSV then lists V going back and forth, in arclength order, and
 ``summary.json`` lists the folds found).
 
 Also the seed's Fig. 2: the radius profile a(z) of the dragged solutions at the speeds
-``--profiles-at`` (in units of U_c), against the steady-coiling a(z).
+``--profiles-at`` (in units of U_c), against the steady-coiling a(z). The study is
+:mod:`solver.studies.dragged_sweep`.
 
 Writes ``branch.csv`` (V, V_over_U_c, contact_x, heel_angle, heel_length, heel_height,
 tension_contact, N_x, L, U_contact, a_contact, newton_iterations, power_relative_error),
@@ -18,7 +19,6 @@ and ``radius_profiles.png``.
 """
 from __future__ import annotations
 
-import logging
 import math
 import time
 from dataclasses import dataclass
@@ -30,11 +30,6 @@ from solver.framework import registry
 from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, param
 from solver.framework.results import write_columns, write_csv, write_json
 from solver.rod.parameters import H_RANGE, LEN, DiscParams, ThreadParams, check_dragged_params, disc_from, thread_from
-
-log = logging.getLogger(__name__)
-
-COLUMNS = ["V", "V_over_U_c", "contact_x", "heel_angle", "heel_length", "heel_height", "tension_contact",
-           "N_x", "L", "U_contact", "a_contact", "newton_iterations", "power_relative_error"]
 
 
 @dataclass(frozen=True)
@@ -73,151 +68,40 @@ def cost(p: DraggedSweepParams) -> float:
     return 5.0 + scale * (branch + 0.3 * len(p.profiles_at) + meanders)
 
 
-def _row(r, U_c):
-    return [r.V, r.V / U_c, r.contact_x, r.heel_angle, r.heel_length, r.heel_height, r.tension_contact, r.N_x,
-            r.L, r.U_contact, r.a_contact, r.newton_iterations, r.power_balance.get("relative_error", np.nan)]
-
-
-def crossings(fixed, pts, f) -> list[float]:
-    """The belt speeds where ``f(result)`` changes sign along the branch, located by Brent.
-
-    Each sign change between two branch points is refined by solves at fixed V started from
-    the nearer point (:func:`solver.rod.scenes.dragged.locate_crossing`), so the speeds do not
-    depend on where the continuation put its points.
-    """
-    from solver.rod.scenes.dragged import locate_crossing
-
-    vals = np.array([f(b.result) for b in pts])
-    out = []
-    nv = len(fixed.bvp.names)
-    for k in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[0]:
-        fixed.bvp.set_nodal(pts[k].state[:, :nv])
-        fixed.set_V(pts[k].V)
-        fixed.solve()
-        out.append(locate_crossing(fixed, f, pts[k].V, pts[k + 1].V))
-    return out
-
-
-def _meanders(p, th, disc, ctx, sres, steady_prof, out) -> list[dict]:
-    """Nonlinear quasi-static runs below V_c (see :func:`solver.rod.scenes.belt.simulate`)."""
-    speeds = p.meanders_at
-    if not speeds:
-        return []
-    from solver.rod.scenes.belt import simulate
-    from solver.rod.scenes.stability import MeanderStability
-    stab = MeanderStability(th, disc, ctx.petsc_options)
-    dt = 2 * np.pi / (sres.Omega_c * 40)
-    res = []
-    from solver.errors import SolveError
-    for v in speeds:
-        try:
-            r = simulate(stab, v * sres.U_c, p.meander_time, dt)
-        except SolveError as e:
-            # the steady branch stands on its own: report the run that could not be completed
-            log.warning("meander run at V/U_c=%g failed: %s", v, e)
-            res.append({"V": v * sres.U_c, "V_over_U_c": v, "error": str(e)})
-            continue
-        a_sc = np.interp(r.z, steady_prof["z"][::-1], steady_prof["a"][::-1])
-        write_columns(out / "profiles" / f"meander_V_over_Uc_{v:g}.csv",
-                      {"z": r.z, "a_mean": r.a_mean, "a_steady_coiling": a_sc})
-        write_columns(out / "profiles" / f"meander_V_over_Uc_{v:g}_contact.csv",
-                      {"t": r.t, "x_contact": r.x_contact, "y_contact": r.y_contact, "U_contact": r.U_contact})
-        if r.min_z < -1e-3 * th.H:
-            res.append({"V": r.V, "V_over_U_c": v, "min_z": r.min_z,
-                        "error": f"the thread dipped through the belt (z = {r.min_z:.3g}): a second touchdown, "
-                                 "outside the one-contact model"})
-            continue
-        if not np.isfinite(r.frequency):
-            # no lateral oscillation to time: the perturbation decayed, so this speed is above V_c
-            res.append({"V": r.V, "V_over_U_c": v, "min_z": r.min_z,
-                        "error": f"--meanders-at {v:g}: no meanders (the perturbation decayed, so V/U_c = {v:g} is "
-                                 "above the onset V_c/U_c); give speeds below V_c (meander_onset computes it)"})
-            continue
-        res.append({"V": r.V, "V_over_U_c": v, "min_z": r.min_z, "U_contact_mean": r.U_contact_mean,
-                    "U_contact_mean_over_U_c": r.U_contact_mean / sres.U_c, "y_amplitude": r.y_amplitude,
-                    "y_amplitude_over_R_c": r.y_amplitude / sres.R_c, "frequency": r.frequency,
-                    "frequency_over_Omega_c": r.frequency / sres.Omega_c,
-                    "a_of_z_max_relative_deviation_from_coiling": float(np.max(np.abs(r.a_mean / a_sc - 1))),
-                    "t_end": p.meander_time, "dt": dt, "steps": r.steps, "rejected_steps": r.rejected,
-                    "wall_time_s": r.wall_time_s, "profile": {"z": r.z, "a": r.a_mean}})
-    return res
-
-
 def run(p: DraggedSweepParams, ctx: registry.RunContext) -> dict:
-    """Steady coiling for U_c, then the branch and the profiles."""
-    from solver.rod.scenes.dragged import DraggedThread, branch
+    """Steady coiling for U_c, then the branch and the profiles (:func:`solver.studies.dragged_sweep.sweep`)."""
+    from solver.studies.dragged_sweep import COLUMNS, sweep
 
     th, record = thread_from(p)
-    disc = disc_from(p)
     t0 = time.perf_counter()
-    from solver.rod.scenes.steady import solve_steady
-    coil, sres = solve_steady(th, disc, ctx.petsc_options)
-    steady_prof = coil.profiles()
-    U_c = sres.U_c
-    bar = None
-    if ctx.progress:
-        from tqdm import tqdm
-        bar = tqdm(desc="branch", unit="pt", leave=False)
-    pts = branch(th, p.V_max_over_Uc * U_c, p.V_min_over_Uc * U_c, disc, ctx.petsc_options,
-                 ds_max=p.ds_max, progress=(lambda r: bar.update(1)) if bar is not None else None)
-    if bar is not None:
-        bar.close()
-    t_branch = time.perf_counter() - t0
-    rows = [_row(b.result, U_c) for b in pts]
-    data = {c: np.array([r[j] for r in rows], dtype=float) for j, c in enumerate(COLUMNS)}
-    V = data["V"]
-    dV = np.diff(V)
-    folds = [float(V[k + 1]) for k in range(len(dV) - 1) if dV[k] * dV[k + 1] < 0]
-    reached = float(V.min())
-    out = ctx.out
-    write_csv(out / "branch.csv", COLUMNS, rows)
-    # the a(z) profiles at the requested speeds: re-solve at the exact speed from the nearest point
-    fixed = DraggedThread(th, float(V[0]), disc, ctx.petsc_options)
-    nv = len(fixed.bvp.names)
-    profiles = []
+    res = sweep(th, disc_from(p), p.V_max_over_Uc, p.V_min_over_Uc, ds_max=p.ds_max, profiles_at=p.profiles_at,
+                meanders_at=p.meanders_at, meander_time=p.meander_time, petsc_options=ctx.petsc_options,
+                progress=ctx.progress)
+    out, U_c, V = ctx.out, res.U_c, res.column("V")
+    write_csv(out / "branch.csv", COLUMNS, res.rows)
     (out / "profiles").mkdir(exist_ok=True)
-    for v in p.profiles_at:
-        Vt = v * U_c
-        if not (V.min() <= Vt <= V.max()):
-            from solver.rod.scenes.dragged import solve_dragged
-            fixed2, _ = solve_dragged(th, Vt, disc, ctx.petsc_options, start=fixed if profiles else None)
-            prof = fixed2.profiles()
-        else:
-            k = int(np.argmin(np.abs(np.log(V / Vt))))
-            fixed.bvp.set_nodal(pts[k].state[:, :nv])
-            fixed.set_V(Vt)
-            fixed.solve()
-            prof = fixed.profiles()
-        write_columns(out / "profiles" / f"V_over_Uc_{v:g}.csv", prof)
-        profiles.append((Vt, prof))
-    write_columns(out / "profiles" / "steady_coiling.csv", steady_prof)
-    tension_changes = crossings(fixed, pts, lambda r: r.tension_contact)
-    heel_appears = crossings(fixed, pts, lambda r: r.heel_angle - 1e-3)
-    meanders = _meanders(p, th, disc, ctx, sres, steady_prof, out)
-    # a(z) of each dragged profile against steady coiling, at the same heights
-    za = np.linspace(0.05 * th.H, 0.95 * th.H, 50)
-    a_sc = np.interp(za, steady_prof["z"][::-1], steady_prof["a"][::-1])
-    a_dev = {f"{Vt / U_c:g}": float(np.max(np.abs(np.interp(za, pr["z"][::-1], pr["a"][::-1]) / a_sc - 1.0)))
-             for Vt, pr in profiles}
+    for name, cols in res.files.items():
+        write_columns(out / "profiles" / name, cols)
+    reached = float(V.min())
     summary = {
-        "params": {**as_dict(p), **record}, "U_c": U_c, "Omega_c": sres.Omega_c, "R_c": sres.R_c,
-        "points": len(rows), "V_first": float(V[0]), "V_last": float(V[-1]), "V_min_reached": reached,
+        "params": {**as_dict(p), **record}, "U_c": U_c, "Omega_c": res.Omega_c, "R_c": res.R_c,
+        "points": len(res.rows), "V_first": float(V[0]), "V_last": float(V[-1]), "V_min_reached": reached,
         "reached_V_min": bool(reached <= p.V_min_over_Uc * U_c * (1 + 1e-9)),
-        "folds_V": folds, "folds_V_over_U_c": [f / U_c for f in folds],
-        "tension_sign_change_V_over_U_c": [c / U_c for c in tension_changes],
-        "backward_heel_appears_V_over_U_c": [c / U_c for c in heel_appears],
-        "a_of_z_max_relative_deviation_from_coiling": a_dev,
-        "power_relative_error_max": float(np.nanmax(data["power_relative_error"])),
-        "meanders": [{k: v for k, v in m.items() if k != "profile"} for m in meanders],
-        "timings_s": {"branch": t_branch, "total": time.perf_counter() - t0},
+        "folds_V": res.folds_V, "folds_V_over_U_c": [f / U_c for f in res.folds_V],
+        "tension_sign_change_V_over_U_c": [c / U_c for c in res.tension_changes_V],
+        "backward_heel_appears_V_over_U_c": [c / U_c for c in res.heel_appears_V],
+        "a_of_z_max_relative_deviation_from_coiling": res.a_deviation,
+        "power_relative_error_max": float(np.nanmax(res.column("power_relative_error"))),
+        "meanders": res.meanders,
+        "timings_s": {"branch": res.t_branch, "total": time.perf_counter() - t0},
         "wall_time_s": time.perf_counter() - t0, "converged": True,
     }
     write_json(out / "params.json", summary["params"])
     summary["files"] = ["branch.csv", "summary.json", "params.json", "profiles/"]
     summary = plot_folder(out, "dragged_sweep", summary, draw=p.plots)
-    print(f"dragged sweep H={th.H:g}: {len(rows)} points, V/U_c from {V[0] / U_c:.3g} to {V[-1] / U_c:.3g} "
-          f"(U_c = {U_c:.6g}); branch {t_branch:.1f} s, total {time.perf_counter() - t0:.1f} s")
-    for m in meanders:
+    print(f"dragged sweep H={th.H:g}: {len(res.rows)} points, V/U_c from {V[0] / U_c:.3g} to {V[-1] / U_c:.3g} "
+          f"(U_c = {U_c:.6g}); branch {res.t_branch:.1f} s, total {time.perf_counter() - t0:.1f} s")
+    for m in res.meanders:
         if "error" in m:
             print(f"  meanders at V/U_c = {m['V_over_U_c']:.3g}: run failed ({m['error']})")
             continue

@@ -27,7 +27,8 @@ Unknowns: the 16 states :math:`(x, d, U, N, M, \omega)` and the free length :mat
 
 There is no eigenvalue and no phase condition: the contact position :math:`x_c = x(L)` is
 an output. The branch in :math:`V` (:func:`branch`) is followed by the package's
-pseudo-arclength engine (:mod:`solver.numerics.continuation`) in :math:`\ln V`.
+pseudo-arclength engine (:mod:`solver.numerics.continuation`) in :math:`\ln V`; the speeds
+where a quantity changes sign along it are :func:`branch_crossings`.
 
 The scene composes the rod core (:class:`solver.rod.problem.RodProblem`, lab frame, the
 belt contact of :mod:`solver.rod.conditions`); the discretisation is Gauss collocation of
@@ -415,6 +416,24 @@ def locate_crossing(prob: DraggedThread, f, V_a: float, V_b: float, xtol: float 
         return f(prob.continue_to(V))
 
     return float(brentq(g, V_a, V_b, xtol=xtol * max(V_a, V_b), rtol=1e-12))
+
+
+def branch_crossings(prob: DraggedThread, pts: list[BranchPoint], f) -> list[float]:
+    """The belt speeds where ``f(result)`` changes sign along a branch, located by Brent.
+
+    Each sign change between two branch points is refined by solves at fixed V started from
+    the nearer point (:func:`locate_crossing`), so the speeds do not depend on where the
+    continuation put its points. ``prob`` is a :class:`DraggedThread` on the branch's mesh.
+    """
+    vals = np.array([f(b.result) for b in pts])
+    out = []
+    nv = len(prob.bvp.names)
+    for k in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[0]:
+        prob.bvp.set_nodal(pts[k].state[:, :nv])
+        prob.set_V(pts[k].V)
+        prob.solve()
+        out.append(locate_crossing(prob, f, pts[k].V, pts[k + 1].V))
+    return out
 
 
 # -- the bending-free limit -------------------------------------------------------------------------

@@ -8,7 +8,8 @@ CSV lists the branch in arclength order, so H may go back and forth.
 
 The free-fall speed of the tension-free vertical thread of the same length (physics notes,
 section 4) is written next to U_c. The sweep is resumable: converged points are kept in a
-hidden ``.<out>.resume`` folder until the run completes.
+hidden ``.<out>.resume`` folder until the run completes. The study is
+:mod:`solver.studies.uc_curve`.
 
 Writes ``uc_curve.csv`` (H, Omega_c, R_c, U_c, L, free_fall_speed, a_contact,
 kappa_contact, newton_iterations, power_relative_error), ``summary.json``, ``params.json``
@@ -16,22 +17,16 @@ and ``uc_curve.png``.
 """
 from __future__ import annotations
 
-import json
-import time
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
 from postprocess import plot_folder
-from solver.errors import SolveError
 from solver.framework import registry
 from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.framework.results import write_csv, write_json
 from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
-
-COLUMNS = ["H", "Omega_c", "R_c", "U_c", "L", "free_fall_speed", "a_contact", "kappa_contact",
-           "newton_iterations", "power_relative_error"]
 
 
 @dataclass(frozen=True)
@@ -64,133 +59,30 @@ def cost(p: UcCurveParams) -> float:
     return 3.0 + per_point * p.points
 
 
-def _row(H, r, U0):
-    from solver.reference.exact import free_fall_speed
-    return [H, r.Omega_c, r.R_c, r.U_c, r.L, free_fall_speed(H, U0), r.a_contact, r.kappa_contact,
-            r.newton_iterations, r.power_balance.get("relative_error", float("nan"))]
-
-
-class _Resume:
-    """Converged points and the last state, kept between interrupted runs."""
-
-    def __init__(self, folder, params: dict):
-        self.dir = folder
-        self.params = params
-        self.rows: list = []
-        self.state = None
-        if folder is None:
-            return
-        meta = folder / "meta.json"
-        if meta.exists():
-            try:
-                m = json.loads(meta.read_text())
-                if m.get("params") == json.loads(json.dumps(params)):
-                    self.rows = m["rows"]
-                    self.state = np.load(folder / "state.npy")
-            except (OSError, ValueError, KeyError):
-                self.rows, self.state = [], None
-        folder.mkdir(parents=True, exist_ok=True)
-
-    def save(self, rows, state):
-        if self.dir is None:
-            return
-        np.save(self.dir / "state.tmp.npy", state)
-        (self.dir / "state.tmp.npy").replace(self.dir / "state.npy")
-        write_json(self.dir / "meta.json", {"params": self.params, "rows": rows})
-
-
-def _locate_folds(arc, rows, states) -> list[dict]:
-    """Folds of the branch in H, located between the branch points around each turning point.
-
-    ``folds_in_H`` lists the branch point nearest each fold; here each fold is located by the
-    continuation engine (the extremum of H along the branch, Brent) to about 1e-12.
-    """
-    H = [r[0] for r in rows]
-    out = []
-    for i in range(1, len(H) - 1):
-        if (H[i] - H[i - 1]) * (H[i + 1] - H[i]) < 0 and i - 1 in states and i + 1 in states:
-            try:
-                Hf, r = arc.locate_fold(states[i - 1], H[i - 1], states[i + 1], H[i + 1])
-            except SolveError as e:
-                out.append({"H": float("nan"), "near_H": H[i], "error": str(e)})
-                continue
-            out.append({"H": Hf, "Omega_c": r.Omega_c, "U_c": r.U_c, "R_c": r.R_c})
-    return out
-
-
 def run(p: UcCurveParams, ctx: registry.RunContext) -> dict:
-    """Sweep H, write the curve."""
-    from tqdm import tqdm
-
-    from solver.numerics.continuation import Arclength, ArclengthOptions, natural_step
-    from solver.rod.scenes.steady import SteadyCoiling, solve_robust
+    """Sweep H (:func:`solver.studies.uc_curve.coil_speed_curve`), write the curve."""
+    from solver.studies.uc_curve import COLUMNS, CurveResume, coil_speed_curve
 
     th, record = thread_from(p)
-    th = th.with_(H=p.H_min)
-    t0 = time.perf_counter()
-    prob = SteadyCoiling(th, disc_from(p), ctx.petsc_options)
-    t_build = time.perf_counter() - t0
-    resume = _Resume(ctx.resume_dir, as_dict(p))
-    rows = list(resume.rows)
-    t1 = time.perf_counter()
-    if rows and resume.state is not None:
-        prob.set_param(rows[-1][0])
-        prob.bvp.set_nodal(resume.state)
-        res = prob.solve()
-    else:
-        res, _ = solve_robust(prob)
-        rows = [_row(p.H_min, res, th.U0)]
-        resume.save(rows, prob.bvp.values())
     use_arc = p.arclength or p.inertia
-    located = []
-    bar = tqdm(total=p.points, initial=len(rows), disable=not ctx.progress, desc="uc_curve", unit="pt")
-
-    states = {len(rows) - 1: prob.vector().copy()}
-
-    def record_point(H, r):
-        rows.append(_row(H, r, prob.thread.U0))
-        resume.save(rows, prob.bvp.values())
-        if use_arc:
-            states[len(rows) - 1] = prob.vector().copy()
-        bar.update(1)
-
-    if not use_arc:
-        grid = np.linspace(p.H_min, p.H_max, p.points)
-        prev = None
-        for H in grid[len(rows):]:
-            here = (prob.get_param(), prob.vector().copy())
-            r, _ = natural_step(prob, float(H), previous=prev)
-            if prev is not None:
-                prev[1].destroy()
-            prev = here
-            record_point(float(H), r)
-    else:
-        dH = (p.H_max - p.H_min) / (p.points - 1)
-        arc = Arclength(prob, ArclengthOptions(ds=dH, ds_max=4 * dH, ds_min=1e-4 * dH, state_weight=0.25))
-        direction = 1.0 if len(rows) < 2 or rows[-1][0] >= rows[-2][0] else -1.0
-        arc.initial_tangent(direction)
-        arc.run(20 * p.points, stop=lambda H: H >= p.H_max or H < p.H_min - 1e-12,
-                callback=lambda H, r: record_point(H, r))
-        located = _locate_folds(arc, rows, states)
-    bar.close()
-    t_sweep = time.perf_counter() - t1
-    out = ctx.out
+    curve = coil_speed_curve(th, disc_from(p), p.H_min, p.H_max, p.points, arclength=use_arc,
+                             resume=CurveResume(ctx.resume_dir, as_dict(p)), petsc_options=ctx.petsc_options,
+                             progress=ctx.progress)
+    rows, located, out = curve.rows, curve.folds_located, ctx.out
     write_csv(out / "uc_curve.csv", COLUMNS, rows)
-    data = {c: np.array([r[j] for r in rows]) for j, c in enumerate(COLUMNS)}
-    H = data["H"]
+    H, U_c, free_fall = curve.column("H"), curve.column("U_c"), curve.column("free_fall_speed")
     folds = [float(H[i]) for i in range(1, len(H) - 1) if (H[i] - H[i - 1]) * (H[i + 1] - H[i]) < 0]
     summary = {"points": len(rows), "H_range": [float(H.min()), float(H.max())], "folds_in_H": folds,
-               "folds_located_H": located if use_arc else [],
-               "method": "pseudo-arclength" if use_arc else "natural", "wall_time_s": t_sweep,
-               "build_and_jit_s": t_build, "newton_iterations_total": int(data["newton_iterations"].sum()),
-               "max_power_relative_error": float(np.nanmax(data["power_relative_error"])),
-               "U_c_over_free_fall": {"min": float(np.min(data["U_c"] / data["free_fall_speed"])),
-                                      "max": float(np.max(data["U_c"] / data["free_fall_speed"]))},
+               "folds_located_H": located if use_arc else [], "method": curve.method, "wall_time_s": curve.t_sweep,
+               "build_and_jit_s": curve.t_build,
+               "newton_iterations_total": int(curve.column("newton_iterations").sum()),
+               "max_power_relative_error": float(np.nanmax(curve.column("power_relative_error"))),
+               "U_c_over_free_fall": {"min": float(np.min(U_c / free_fall)), "max": float(np.max(U_c / free_fall))},
                "params": {**as_dict(p), **record}}
     write_json(out / "params.json", {**as_dict(p), **record})
     summary = plot_folder(out, "uc_curve", summary, draw=p.plots)
     print(f"uc_curve: {len(rows)} points, H in [{H.min():.4g}, {H.max():.4g}], {summary['method']},"
-          f" {t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
+          f" {curve.t_sweep:.2f} s ({summary['newton_iterations_total']} Newton iterations),"
           f" folds at H = {', '.join(f'{f:.4g}' for f in folds) or 'none'}"
           + (" (located: " + ", ".join(f"{f['H']:.7g}" for f in located) + ")" if located else ""))
     return summary

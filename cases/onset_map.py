@@ -26,11 +26,9 @@ layout, timings), ``params.json`` and ``onset_map.png``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import math
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 
@@ -40,9 +38,8 @@ from solver.framework import parallel, registry
 from solver.framework.params import Range, as_dict, param
 from solver.framework.results import write_csv, write_json
 from solver.rod.parameters import (
-    H_RANGE,
-    LEN,
     DiscParams,
+    HeightSweepParams,
     OnsetSearchParams,
     ThreadParams,
     check_height_sweep,
@@ -56,19 +53,11 @@ COLUMNS = ["H", "U_c", "Omega_c", "R_c", "free_fall_speed", "V_c", "V_c_over_U_c
 
 
 @dataclass(frozen=True)
-class OnsetMapParams(OnsetSearchParams, ThreadParams, DiscParams):
+class OnsetMapParams(HeightSweepParams, OnsetSearchParams, ThreadParams, DiscParams):
     """Parameters of the onset map (no --H, --H-si: the range --H-min..--H-max is swept)."""
 
-    unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
-    unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
-
     cells: int = param(40, "number of cells on the arc length", range=Range(2, 1e6, False, False))
-    H_min: float = param(0.5, "first fall height", LEN, range=H_RANGE)
-    H_max: float = param(1.4, "last fall height", LEN, range=H_RANGE)
     points: int = param(10, "number of heights", range=Range(1, 10000, False, False))
-    workers: int = param(1, "local worker processes (not with mpirun, which gives one worker per rank)",
-                         range=Range(1, 1024, False, False))
-    plots: bool = param(True, "write the PNG pictures")
 
 
 def _check(p: OnsetMapParams) -> None:
@@ -132,10 +121,8 @@ def run(p: OnsetMapParams, ctx: registry.RunContext) -> dict:
     """Distribute the heights, gather the rows, write the map (rank 0)."""
     Hs = heights(p)
     params = as_dict(p)
-    sweep = parallel.run_items(functools.partial(compute_height, params=params, petsc_options=ctx.petsc_options),
-                               [float(h) for h in Hs], workers=p.workers, resume_dir=ctx.resume_dir,
-                               fingerprint={"params": params, "petsc": ctx.petsc_options},
-                               catch=(SolveError, ValueError), progress=ctx.progress, desc="onset_map")
+    sweep = parallel.run_case_items(compute_height, [float(h) for h in Hs], params, ctx, workers=p.workers,
+                                    desc="onset_map")
     if sweep is None:
         return {}                     # an MPI rank other than 0: rank 0 writes the results
     rows = [_row(o) for o in sweep.outcomes]

@@ -24,7 +24,6 @@ import dataclasses
 import functools
 import logging
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 
@@ -32,10 +31,9 @@ from solver.errors import SolveError
 from solver.framework import parallel, registry
 from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import (
-    H_RANGE,
-    LEN,
     BeltStepParams,
     BeltThreadParams,
+    HeightSweepParams,
     check_belt_params,
     check_height_sweep,
 )
@@ -47,21 +45,13 @@ COLUMNS = ["H", "U_c", "Omega_c", "R_c", "V", "V_over_U_c", "pattern", "frequenc
 
 
 @dataclass(frozen=True)
-class PhaseDiagramParams(BeltStepParams, BeltThreadParams):
+class PhaseDiagramParams(HeightSweepParams, BeltStepParams, BeltThreadParams):
     """Parameters of the phase diagram (no --H: the heights are swept)."""
 
-    unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
-    unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
-
-    H_min: float = param(0.5, "first fall height", LEN, range=H_RANGE)
-    H_max: float = param(1.4, "last fall height", LEN, range=H_RANGE)
     H_points: int = param(10, "number of heights", range=Range(1, 1000, False, False))
     v_min: float = param(0.075, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     v_points: int = param(16, "number of belt speeds at each height", range=Range(2, 1000, False, False))
-    workers: int = param(1, "local worker processes (not with mpirun, which gives one worker per rank)",
-                         range=Range(1, 1024, False, False))
-    plots: bool = param(True, "write the PNG pictures")
 
 
 def check(p: PhaseDiagramParams) -> None:

@@ -26,7 +26,14 @@ from postprocess import plot_folder
 from solver.framework import registry
 from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.framework.results import write_csv, write_json
-from solver.rod.parameters import DiscParams, ThreadParams, check_thread_params, disc_from, thread_from
+from solver.rod.parameters import (
+    DiscParams,
+    ThreadParams,
+    check_height_range,
+    check_thread_params,
+    disc_from,
+    thread_from,
+)
 
 
 @dataclass(frozen=True)
@@ -46,8 +53,7 @@ class UcCurveParams(ThreadParams, DiscParams):
 
 def _check(p: UcCurveParams) -> None:
     check_thread_params(p)
-    if not p.H_max > p.H_min:
-        raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
+    check_height_range(p)
     if p.inertia and not p.arclength and "arclength" in given(p):
         raise ParameterError("--no-arclength and --inertia contradict each other: with inertia the curve has folds "
                              "and is always followed by pseudo-arclength continuation")

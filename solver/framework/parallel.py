@@ -20,7 +20,8 @@ Results come back to the root (rank 0, or the calling process) in item order. Ea
 finished item is saved at once (atomically, one file per item) in ``resume_dir`` if one is
 given, so an interrupted sweep started again with the same ``fingerprint`` (typically the
 case's parameters) computes only the items still missing; a different fingerprint starts
-afresh. Progress is shown on the root.
+afresh. Progress is shown on the root. :func:`run_case_items` is the same for a case's
+sweep: its parameters, PETSc options, resume folder and progress bar from its run context.
 
 MPI and PETSc. PETSc's initialisation is collective over ``COMM_WORLD``: a rank that
 starts PETSc alone waits for the others forever. :func:`world` therefore initialises
@@ -28,6 +29,7 @@ PETSc (and SLEPc) on every rank as soon as it finds it is running under ``mpirun
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import pickle
@@ -253,6 +255,23 @@ def run_items(fn: Callable[[Any, dict], Any], items: Sequence, *, workers: int =
     outcomes = [allout[i] for i in range(len(items))]
     return Sweep(outcomes, layout, nw, resumed=len(done), wall_time_s=time.perf_counter() - t0,
                  failed=[o for o in outcomes if o.error is not None])
+
+
+def run_case_items(compute: Callable, items: Sequence, params: dict, ctx, *, workers: int = 1,
+                   desc: str = "items") -> Sweep | None:
+    """:func:`run_items` for a case: ``compute(item, cache, params=..., petsc_options=...)`` per item.
+
+    The case's parameters ``params`` (JSON-ready) and PETSc options are handed to every item
+    and make the sweep's fingerprint; the resume folder and the progress bar are the run
+    context's (:class:`solver.framework.registry.RunContext`). A :class:`~solver.errors.SolveError`
+    or ``ValueError`` of one item is recorded as its error, and the sweep goes on.
+    """
+    from solver.errors import SolveError
+
+    return run_items(functools.partial(compute, params=params, petsc_options=ctx.petsc_options), items,
+                     workers=workers, resume_dir=ctx.resume_dir,
+                     fingerprint={"params": params, "petsc": ctx.petsc_options},
+                     catch=(SolveError, ValueError), progress=ctx.progress, desc=desc)
 
 
 def _run_pool(fn, items, pending, nw, resume_dir, catch, bar) -> list[Outcome]:

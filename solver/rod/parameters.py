@@ -2,7 +2,8 @@
 
 A case's parameter dataclass inherits the blocks it needs: :class:`ThreadParams` (the
 thread, dimensionless or SI), :class:`DiscParams` (mesh and element) and, for the belt
-cases, :class:`OnsetSearchParams` (the search for the onset of meandering). Dimensionless
+cases, :class:`OnsetSearchParams` (the search for the onset of meandering), and for the
+sweeps over heights run in parallel :class:`HeightSweepParams`. Dimensionless
 values are in units (nu^2/g)^(1/3) for lengths and (nu g)^(1/3) for speeds.
 
 Rules for inputs that could contradict each other (each broken rule is a one-line error
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 from solver.framework import params as P
 from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, param
@@ -113,6 +115,20 @@ class BeltStepParams:
     measure_periods: int = param(2, "periods recorded once periodic, at each speed", range=Range(1, 100, False, False))
 
 
+@dataclass(frozen=True)
+class HeightSweepParams:
+    """A sweep over the fall heights --H-min..--H-max (no --H, --H-si), the heights shared out to workers."""
+
+    unused_fields: ClassVar[tuple[str, ...]] = ("H", "H_si")
+    unused_why: ClassVar[str] = "the fall height is swept from --H-min to --H-max (dimensionless)"
+
+    H_min: float = param(0.5, "first fall height", LEN, range=H_RANGE)
+    H_max: float = param(1.4, "last fall height", LEN, range=H_RANGE)
+    workers: int = param(1, "local worker processes (not with mpirun, which gives one worker per rank)",
+                         range=Range(1, 1024, False, False))
+    plots: bool = param(True, "write the PNG pictures")
+
+
 def check_belt_params(p) -> None:
     """Cross-field rules of the time-dependent belt cases: the dragged-thread rules, no inertia."""
     check_dragged_params(p)
@@ -120,10 +136,16 @@ def check_belt_params(p) -> None:
         raise ParameterError("--inertia: the belt simulation is quasi-static (inertia-free), as the seed's")
 
 
+def check_height_range(p) -> None:
+    """--H-min below --H-max."""
+    if not p.H_max > p.H_min:
+        raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
+
+
 def check_height_sweep(p, n_heights: int) -> None:
     """Cross-field rules of a sweep over --H-min..--H-max in parallel: ordered ends, --workers or mpirun."""
-    if n_heights > 1 and not p.H_max > p.H_min:
-        raise ParameterError(f"--H-max must be greater than --H-min, got H_min={p.H_min}, H_max={p.H_max}")
+    if n_heights > 1:
+        check_height_range(p)
     from solver.framework import parallel
     ranks = parallel.world()[2]
     if ranks > 1 and "workers" in P.given(p):

@@ -1,6 +1,7 @@
 """Helpers shared by the test files: running a case as a subprocess, fitted convergence orders."""
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
@@ -59,17 +60,31 @@ def run_case(*args, out=None, timeout: float = 900, prefix=(), cwd=ROOT, **kw) -
                           preexec_fn=child_preexec(kw.pop("preexec_fn", None)), **kw)
 
 
+@contextlib.contextmanager
+def case_process(*args, cwd=ROOT, preexec_fn=None):
+    """``python -m solver.case ARGS`` started in the background (stdout and stderr piped, text).
+
+    Yields the :class:`subprocess.Popen`; on leaving the block a child that still runs is
+    killed, whatever happened inside. ``preexec_fn`` replaces :func:`child_preexec`.
+    """
+    p = subprocess.Popen(case_command(*args), cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=preexec_fn or child_preexec())
+    try:
+        yield p
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
 def terminate_when(args, ready, *, wait: float = 600, delay: float = 0.0, cwd=ROOT) -> tuple[int, str]:
     """Start ``python -m solver.case ARGS``, send it SIGTERM once ``ready()`` holds (then ``delay`` s).
 
     Returns (exit status, stderr). Fails the test when the run ends first or ``ready`` takes
     longer than ``wait`` seconds; the child is killed whatever happens.
     """
-    import signal
     import time
-    p = subprocess.Popen(case_command(*args), cwd=cwd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, preexec_fn=child_preexec())
-    try:
+    with case_process(*args, cwd=cwd) as p:
         t0 = time.time()
         while not ready():
             assert p.poll() is None, p.communicate()
@@ -78,10 +93,6 @@ def terminate_when(args, ready, *, wait: float = 600, delay: float = 0.0, cwd=RO
         time.sleep(delay)
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     return p.returncode, err
 
 

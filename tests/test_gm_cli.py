@@ -47,16 +47,17 @@ def test_gm_orbit_straight_at_v1(tmp_path):
     assert abs(y) < 1e-6 and abs(abs(th) - math.pi) < 1e-6
 
 
-@pytest.mark.parametrize("args,msg", [
-    (["--v", "1.5"], "--v must be in [0, 1]"),
-    (["--v", "-0.1"], "--v must be in [0, 1]"),
-    (["--v", "abc"], "expected a number"),
-    (["--b", "1"], "--b must be in (0, 1)"),
-    (["--b", "0"], "--b must be in (0, 1)"),
-    (["--b", "x"], "expected a number"),
-    (["--kappa-table", "/nonexistent.csv"], "no such file"),
-    (["--start-x", "1.0"], "go together"),
-])
+#: gm_orbit's refusals: each message and the inputs that must draw it
+ORBIT_REFUSALS = {
+    "--v must be in [0, 1]": [["--v", "1.5"], ["--v", "-0.1"]],
+    "--b must be in (0, 1)": [["--b", "1"], ["--b", "0"]],
+    "expected a number": [["--v", "abc"], ["--b", "x"]],
+    "no such file": [["--kappa-table", "/nonexistent.csv"]],
+    "go together": [["--start-x", "1.0"]],
+}
+
+
+@pytest.mark.parametrize("args,msg", [(args, msg) for msg, inputs in ORBIT_REFUSALS.items() for args in inputs])
 def test_gm_orbit_bad_input(tmp_path, args, msg):
     out = tmp_path / "bad"
     rc, so, se = run_case("gm_orbit", *args, "--out", str(out))

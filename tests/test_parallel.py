@@ -177,28 +177,21 @@ def test_onset_map_workers_under_mpirun_is_an_error(tmp_path):
 @pytest.mark.slow
 def test_onset_map_killed_then_resumed_gives_the_same_map(tmp_path):
     import signal
-    import subprocess
     import time
 
-    from helpers import case_command
+    from helpers import case_process
     args = [*OM, "--points", "3"]
     fresh = run_case(*args, out=tmp_path / "fresh", timeout=600)
     assert fresh.returncode == 0, fresh.stderr
     work = tmp_path / "w"
     work.mkdir()
-    p = subprocess.Popen(case_command(*args, "--out", "m"), cwd=work, env=ENV, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    try:
+    with case_process(*args, "--out", "m", cwd=work) as p:
         t0 = time.time()
         while not list((work / ".m.resume").glob("item-*.pkl")):
             assert time.time() - t0 < 300 and p.poll() is None, "no height finished"
             time.sleep(0.05)
         p.send_signal(signal.SIGKILL)
         p.wait(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     again = run_case(*args, out="m", cwd=work, timeout=600)
     assert again.returncode == 0, again.stderr
     s = json.loads((work / "m" / "summary.json").read_text())

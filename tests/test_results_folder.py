@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
+from helpers import ENV, ROOT, case_process, error_lines, run_case
 
 from solver.framework.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
 
@@ -266,11 +266,6 @@ def test_cli_unwritable_folder_is_one_line(tmp_path):
         shutil.rmtree(base)
 
 
-def _popen(args, out, cwd):
-    return subprocess.Popen(case_command(*args, "--out", out), cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=child_preexec())
-
-
 def _wait_for(cond, timeout=120.0, what="condition"):
     t0 = time.time()
     while not cond():
@@ -291,8 +286,7 @@ def _resume_rows(folder: Path) -> int:
 
 @pytest.mark.slow
 def test_two_concurrent_runs_into_one_folder(tmp_path):
-    first = _popen(UC, "uc", tmp_path)
-    try:
+    with case_process(*UC, "--out", "uc", cwd=tmp_path) as first:
         _wait_for(lambda: _resume_rows(tmp_path / ".uc.resume") >= 2, what="the first run to start its sweep")
         p = run_case(*UC, out="uc", cwd=tmp_path, timeout=120)
         assert p.returncode == 2
@@ -301,10 +295,6 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
         assert first.poll() is None                     # the first run goes on undisturbed
         _, err = first.communicate(timeout=300)
         assert first.returncode == 0, err
-    finally:
-        if first.poll() is None:
-            first.kill()
-            first.wait()
     assert len(read_csv(tmp_path / "uc" / "uc_curve.csv")["H"]) == 240
     assert _leftovers(tmp_path) == []
 
@@ -313,11 +303,9 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
 def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
     # `cmd &` in a script starts the run with SIGINT ignored: it stays ignored (solver.case's
     # docstring), and SIGTERM stops the run cleanly
-    p = subprocess.Popen(case_command(*UC, "--out", "uc"), cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     resume = tmp_path / ".uc.resume"
-    try:
+    with case_process(*UC, "--out", "uc", cwd=tmp_path,
+                      preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) as p:
         _wait_for(lambda: _resume_rows(resume) >= 30, what="30 points")
         p.send_signal(signal.SIGINT)
         n = _resume_rows(resume)
@@ -325,10 +313,6 @@ def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
         assert p.poll() is None, p.communicate()[1]
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     assert p.returncode == 143, err
     assert "terminated; no results written" in err and "Traceback" not in err, err
     assert _leftovers(tmp_path) == [".uc.resume"]
@@ -342,15 +326,10 @@ def test_interrupted_runs_resume_to_the_same_numbers_and_leave_nothing(tmp_path)
     for sig, rc in ((signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -signal.SIGKILL)):
         work = tmp_path / sig.name
         work.mkdir()
-        p = _popen(UC, "uc", work)
-        try:
+        with case_process(*UC, "--out", "uc", cwd=work) as p:
             _wait_for(lambda w=work: _resume_rows(w / ".uc.resume") >= 30, what="30 points")
             p.send_signal(sig)
             _, err = p.communicate(timeout=120)
-        finally:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
         assert p.returncode == rc, err
         assert not (work / "uc").exists()
         if sig != signal.SIGKILL:

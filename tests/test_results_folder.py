@@ -19,9 +19,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ENV, ROOT, case_command, child_preexec, error_lines, run_case
+from helpers import ENV, ROOT, case_process, error_lines, run_case
 
+from solver.case import Terminated
+from solver.errors import ParameterError, SolveError
+from solver.framework import registry
 from solver.framework.results import MARKER, OutputError, ResultsFolder, check_destination, read_csv, remove_stale
+
+registry.discover()
 
 
 def _write(folder: Path, case="steady_coiling", overwrite=False, files=("summary.json", "sub/profile.csv")):
@@ -162,6 +167,111 @@ def test_an_unwritable_place_is_one_line(tmp_path, monkeypatch):
             pass
 
 
+# -- what a run that does not succeed leaves behind ----------------------------------------------------
+
+def _fail_in(out: Path, exc: BaseException, resumable=True) -> Path | None:
+    folder = ResultsFolder(out, "uc_curve", resumable=resumable)
+    with pytest.raises(type(exc)):
+        with folder as tmp:
+            (tmp / "half.csv").write_text("x")
+            if folder.resume_dir is not None:
+                (folder.resume_dir / "meta.json").write_text("{}")
+            raise exc
+    return folder.resume_dir
+
+
+@pytest.mark.parametrize("exc", [SolveError("no coil", reason="DIVERGED_DTOL"), ParameterError("bad"),
+                                 MemoryError(), RuntimeError("a bug")], ids=lambda e: type(e).__name__)
+def test_a_failed_resumable_run_removes_its_resume_folder(tmp_path, exc):
+    resume = _fail_in(tmp_path / "r", exc)
+    assert not resume.exists() and not (tmp_path / "r").exists()
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("exc", [KeyboardInterrupt(), Terminated()], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_resumable_run_keeps_its_resume_folder(tmp_path, exc):
+    resume = _fail_in(tmp_path / "r", exc)
+    assert (resume / "meta.json").is_file() and not (tmp_path / "r").exists()
+    assert _leftovers(tmp_path) == [".r.resume"]
+
+
+def test_a_failed_run_after_an_interrupted_one_removes_the_resume_folder(tmp_path):
+    _fail_in(tmp_path / "r", KeyboardInterrupt())
+    _fail_in(tmp_path / "r", SolveError("no coil"))
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("exc", [SolveError("no coil"), KeyboardInterrupt(), Terminated()],
+                         ids=["failed", "SIGINT", "SIGTERM"])
+def test_the_parents_a_run_created_are_removed_unless_it_succeeds(tmp_path, exc):
+    (tmp_path / "old").mkdir()
+    out = tmp_path / "old" / "new" / "deep" / "res"
+    _fail_in(out, exc, resumable=False)
+    assert list(tmp_path.iterdir()) == [tmp_path / "old"] and list((tmp_path / "old").iterdir()) == []
+    _write(out)                                        # a successful run keeps them
+    assert (out / MARKER).is_file()
+
+
+def test_the_parents_of_a_kept_resume_folder_stay(tmp_path):
+    out = tmp_path / "new" / "res"
+    _fail_in(out, KeyboardInterrupt())
+    assert _leftovers(out.parent) == [".res.resume"]
+    _fail_in(out, SolveError("no coil"))               # made by the first run, not this one
+    assert list(tmp_path.iterdir()) == [tmp_path / "new"] and _leftovers(out.parent) == []
+
+
+def test_a_refused_run_removes_the_parents_it_made(tmp_path, monkeypatch):
+    import tempfile
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(tempfile, "mkdtemp", denied)
+    with pytest.raises(OutputError, match="cannot write there"):
+        _write(tmp_path / "new" / "deep" / "r")
+    assert list(tmp_path.iterdir()) == []
+
+
+RESUMABLE = [n for n in registry.names() if registry.get(n).resumable]
+
+
+def _saves_then(exc):
+    def run(p, ctx):
+        assert ctx.resume_dir is not None
+        (ctx.resume_dir / "item-000000.pkl").write_bytes(b"done")
+        (ctx.out / "half.csv").write_text("x")
+        raise exc
+    return run
+
+
+@pytest.mark.parametrize("name", RESUMABLE)
+def test_every_resumable_case_removes_its_resume_folder_when_it_fails(tmp_path, runner, capsys, name):
+    out = tmp_path / "new" / "res"
+    for exc in (SolveError("no coil", reason="DIVERGED_DTOL", residual=1.0, iterations=3), ParameterError("bad H")):
+        assert runner(name, _saves_then(exc), "--out", out) == 2
+        err = capsys.readouterr().err
+        assert len(error_lines(err)) == 1 and str(exc) in err
+        assert list(tmp_path.iterdir()) == [], name
+    assert runner(name, _saves_then(KeyboardInterrupt()), "--out", out) == 130
+    assert "run it again to resume" in capsys.readouterr().err
+    assert (out.parent / ".res.resume" / "item-000000.pkl").is_file() and _leftovers(out.parent) == [".res.resume"]
+    assert runner(name, _saves_then(Terminated()), "--out", out) == 143
+    assert _leftovers(out.parent) == [".res.resume"]
+
+
+@pytest.mark.slow
+def test_cli_failed_sweep_leaves_nothing(tmp_path):
+    # the runs of the report: no coil below H ~ 0.13, the sweep fails at its first point
+    (tmp_path / "old").mkdir()
+    for args, out in ((["uc_curve", "--H-min", "0.05", "--H-max", "0.5", "--points", "5"], "uc"),
+                      (["steady_coiling", "--H", "0.1"], "old/new/deep/res")):
+        p = run_case(*args, "--no-progress", out=out, cwd=tmp_path, timeout=300)
+        assert p.returncode == 2, p.stderr
+        lines = error_lines(p.stderr)
+        assert len(lines) == 1 and "no steady coiling found" in lines[0] and "Traceback" not in p.stderr
+        assert sorted(q.name for q in tmp_path.iterdir()) == ["old"], args
+        assert list((tmp_path / "old").iterdir()) == [], args
+
+
 # -- the command line ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("what", ["foreign", "file", "dot", "dotdot", "empty", "other_case"])
@@ -266,11 +376,6 @@ def test_cli_unwritable_folder_is_one_line(tmp_path):
         shutil.rmtree(base)
 
 
-def _popen(args, out, cwd):
-    return subprocess.Popen(case_command(*args, "--out", out), cwd=cwd, env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=child_preexec())
-
-
 def _wait_for(cond, timeout=120.0, what="condition"):
     t0 = time.time()
     while not cond():
@@ -291,8 +396,7 @@ def _resume_rows(folder: Path) -> int:
 
 @pytest.mark.slow
 def test_two_concurrent_runs_into_one_folder(tmp_path):
-    first = _popen(UC, "uc", tmp_path)
-    try:
+    with case_process(*UC, "--out", "uc", cwd=tmp_path) as first:
         _wait_for(lambda: _resume_rows(tmp_path / ".uc.resume") >= 2, what="the first run to start its sweep")
         p = run_case(*UC, out="uc", cwd=tmp_path, timeout=120)
         assert p.returncode == 2
@@ -301,10 +405,6 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
         assert first.poll() is None                     # the first run goes on undisturbed
         _, err = first.communicate(timeout=300)
         assert first.returncode == 0, err
-    finally:
-        if first.poll() is None:
-            first.kill()
-            first.wait()
     assert len(read_csv(tmp_path / "uc" / "uc_curve.csv")["H"]) == 240
     assert _leftovers(tmp_path) == []
 
@@ -313,11 +413,9 @@ def test_two_concurrent_runs_into_one_folder(tmp_path):
 def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
     # `cmd &` in a script starts the run with SIGINT ignored: it stays ignored (solver.case's
     # docstring), and SIGTERM stops the run cleanly
-    p = subprocess.Popen(case_command(*UC, "--out", "uc"), cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     resume = tmp_path / ".uc.resume"
-    try:
+    with case_process(*UC, "--out", "uc", cwd=tmp_path,
+                      preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) as p:
         _wait_for(lambda: _resume_rows(resume) >= 30, what="30 points")
         p.send_signal(signal.SIGINT)
         n = _resume_rows(resume)
@@ -325,10 +423,6 @@ def test_a_background_run_keeps_sigint_ignored_and_stops_on_sigterm(tmp_path):
         assert p.poll() is None, p.communicate()[1]
         p.send_signal(signal.SIGTERM)
         _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
     assert p.returncode == 143, err
     assert "terminated; no results written" in err and "Traceback" not in err, err
     assert _leftovers(tmp_path) == [".uc.resume"]
@@ -342,15 +436,10 @@ def test_interrupted_runs_resume_to_the_same_numbers_and_leave_nothing(tmp_path)
     for sig, rc in ((signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -signal.SIGKILL)):
         work = tmp_path / sig.name
         work.mkdir()
-        p = _popen(UC, "uc", work)
-        try:
+        with case_process(*UC, "--out", "uc", cwd=work) as p:
             _wait_for(lambda w=work: _resume_rows(w / ".uc.resume") >= 30, what="30 points")
             p.send_signal(sig)
             _, err = p.communicate(timeout=120)
-        finally:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
         assert p.returncode == rc, err
         assert not (work / "uc").exists()
         if sig != signal.SIGKILL:

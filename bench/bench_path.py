@@ -28,14 +28,14 @@ from solver.gm.curvature import seed_law  # noqa: E402
 from solver.gm.model import GM, trace  # noqa: E402
 from solver.gm.orbits import find_orbit, name_orbit  # noqa: E402
 from solver.gm.path import Leg, OrbitCache, classify_leg, integrate_path  # noqa: E402
-from solver.gm.path_studies import (  # noqa: E402
+from solver.studies.toolpath.builtin import build  # noqa: E402
+from solver.studies.toolpath.gm_studies import (  # noqa: E402
     _unit_setup,
     circle_frequency,
     corner_study,
     decay_rate,
     ramp_transitions,
 )
-from solver.studies.toolpath.builtin import build  # noqa: E402
 from solver.studies.toolpath.laying import lay  # noqa: E402
 
 LAW = seed_law()

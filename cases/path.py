@@ -10,7 +10,8 @@ geometrical model with the substrate moving at minus the nozzle's velocity,
 :mod:`solver.gm.path`) gives, per move, the stitch laid once settled (pattern, period,
 wavelength, width) and how far along the move it took to settle, and per corner the
 overshoot beyond the stitch's edge and the settling distance
-(:mod:`solver.studies.toolpath.laying` defines them).
+(:mod:`solver.studies.toolpath.laying` defines them). The run itself is
+:func:`solver.studies.toolpath.run.run_path`.
 
 Heights: a G-code ``Z`` is the nozzle's height above the substrate, i.e. the fall height,
 from the move that carries it on. ``--H-si`` (or ``--H``) is the height of the moves before
@@ -27,21 +28,15 @@ laying, animated).
 """
 from __future__ import annotations
 
-import math
-import time
 from dataclasses import dataclass
 from typing import ClassVar
-
-import numpy as np
 
 from postprocess import plot_folder
 from solver.framework import registry
 from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, exclusive, given, param
 from solver.gm.cli import LawParams
-from solver.rod.parameters import DiscParams, ThreadParams, si_given
+from solver.rod.parameters import DiscParams, ThreadParams
 
-#: rows of trace.csv and path.csv at most (the trace is thinned evenly beyond)
-MAX_ROWS = 100_000
 #: the path without --gcode or --path: V/U_c = 0.41 with the default thread (U_c = 24 mm/s at 17.4 mm)
 DEFAULT_PATH = "zigzag:corner=90,leg=0.03,legs=4,speed=0.01"
 
@@ -75,26 +70,9 @@ class PathParams(ThreadParams, DiscParams, LawParams):
     plots: bool = param(True, "write the pictures (path.png, path.svg, laying.gif)")
 
 
-def read_path(p: PathParams):
-    """The :class:`~solver.studies.toolpath.geometry.ToolPath` the parameters name."""
-    if p.gcode is not None:
-        from solver.studies.toolpath.gcode import read_gcode
-        return read_gcode(p.gcode, rapid=p.rapid, ignore_z=p.ignore_z)
-    from solver.studies.toolpath.builtin import build
-    return build(p.path)
-
-
-def _thread_params(p: PathParams, tp):
-    """The parameters with the height the thread is built at (the file's first Z when --H-si is left out)."""
-    from solver.studies.stitch_params import with_height
-    if si_given(p) and p.H_si is None and tp.z_before_first_move is not None:
-        return with_height(p, tp.z_before_first_move)
-    return p
-
-
 def check(p: PathParams) -> None:
     """One tool path (file or spec) that can be read; the thread as in ``stitch``; --rapid/--ignore-z with a file."""
-    from solver.studies.stitch_params import check_base
+    from solver.studies.toolpath.run import check_heights, read_path
     g = given(p)
     exclusive(p, "gcode", "path", why="one tool path per run")
     if p.gcode is None and not p.path:
@@ -102,12 +80,7 @@ def check(p: PathParams) -> None:
     for name in ("rapid", "ignore_z"):
         if name in g and p.gcode is None:
             raise ParameterError(f"--{name.replace('_', '-')} is used only with --gcode")
-    tp = read_path(p)
-    if si_given(p) and p.H_si is None:
-        if tp.z_before_first_move is None:
-            raise ParameterError("SI input needs the fall height --H-si (m): the tool path sets no Z before its "
-                                 "first move")
-    check_base(_thread_params(p, tp))
+    check_heights(p, read_path(p))
 
 
 def cost(p: PathParams) -> float:
@@ -116,89 +89,15 @@ def cost(p: PathParams) -> float:
 
 
 def run(p: PathParams, ctx: registry.RunContext) -> dict:
-    """Lay the path, measure it, write the tables and the summary."""
+    """Lay the path with :func:`solver.studies.toolpath.run.run_path`, write and report."""
     from solver.framework.results import write_json
-    from solver.framework.units import Scales
-    from solver.gm.cli import law_from
-    from solver.rod.parameters import disc_from, thread_from
-    from solver.studies.toolpath.laying import Setup, lay
+    from solver.studies.toolpath.run import run_path, summary_text
 
-    t0 = time.perf_counter()
-    tp = read_path(p)
-    pt = _thread_params(p, tp)
-    th, record = thread_from(pt)
-    sc = Scales(p.nu, p.g)
-    default_H = th.H * sc.length
-    setup = Setup(th, sc, default_H, disc_from(p), ctx.petsc_options, law_from(p), p.h)
-    res = lay(tp, setup, p.model)
-    laid = res.pop("laid")
-    warnings = res.pop("warnings")
-    if p.gcode is not None and tp.z_before_first_move is not None and ("H_si" in given(p) or "H" in given(p)):
-        flag = "--H-si" if "H_si" in given(p) else "--H"
-        warnings.append(f"{flag} was not used: the file sets the fall height (Z) before its first move")
-    _write_tables(ctx.out, laid, res["segments"])
-    t_end = time.perf_counter()
-    timings = res.pop("timings")
-    summary = {"model": p.model, "source": tp.source, "moves": len(tp.moves), **res,
-               "wall_time_s": {**timings, "total": t_end - t0},
-               "params": {**as_dict(p), **record}, "law": setup.law.describe(), "warnings": warnings,
-               "files": ["summary.json", "params.json", "segments.csv", "trace.csv", "path.csv"]}
+    summary, record = run_path(p, ctx)
     write_json(ctx.out / "params.json", {**as_dict(p), **record})
     summary = plot_folder(ctx.out, "path", summary, draw=p.plots)
-    _print(summary)
+    print(summary_text(summary))
     return summary
-
-
-def _write_tables(folder, laid, segs):
-    from solver.framework.results import write_columns
-
-    n = laid.t.size
-    stride = max(1, math.ceil(n / MAX_ROWS))
-    rows = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
-    write_columns(folder / "trace.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.trace[rows, 0],
-                                         "y_mm": 1e3 * laid.trace[rows, 1], "segment": laid.segment[rows]})
-    write_columns(folder / "path.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.nozzle[rows, 0],
-                                        "y_mm": 1e3 * laid.nozzle[rows, 1], "segment": laid.segment[rows]})
-    keys = ("index", "line", "kind", "length_si", "speed_si", "height_si", "U_c_si", "R_c_si", "V_over_U_c",
-            "pattern", "settled", "period_si", "wavelength_si", "width_si", "settle_si")
-    write_columns(folder / "segments.csv", {k: [np.nan if s[k] is None else s[k] for s in segs] for k in keys})
-
-
-def _mm(x) -> str:
-    return "-" if x is None else f"{1e3 * x:.4g} mm"
-
-
-def _span(xs) -> str:
-    if not xs:
-        return "-"
-    lo, hi = min(xs), max(xs)
-    return f"{1e3 * lo:.3g} mm" if hi == lo else f"{1e3 * lo:.3g} to {1e3 * hi:.3g} mm"
-
-
-def _print(s: dict) -> None:
-    segs, crn = s["segments"], s["corners"]
-    lines = [f"path: {s['moves']} moves from {s['source']}, {_mm(s['path_length_si'])} in {s['duration_si']:.4g} s "
-             f"({s['model']}); laid thread {_mm(s['laid_length_si'])}"]
-    for c in s["coils"]:
-        lines.append(f"  coil at H = {_mm(c['H_si'])}: U_c = {1e3 * c['U_c_si']:.5g} mm/s, R_c = {_mm(c['R_c_si'])}")
-    for g in segs[:12]:
-        lines.append(f"  move {g['index']}" + (f" (line {g['line']})" if g["line"] else "")
-                     + f": {_mm(g['length_si'])} at {1e3 * g['speed_si']:.4g} mm/s, V/U_c = {g['V_over_U_c']:.4g}: "
-                     + f"{g['pattern']}" + ("" if g["period_si"] is None else
-                                            f", period {g['period_si']:.4g} s, wavelength {_mm(g['wavelength_si'])}")
-                     + ("" if g["width_si"] is None else f", width {_mm(g['width_si'])}")
-                     + ("" if g["settle_si"] is None else f", settled after {_mm(g['settle_si'])}"))
-    if len(segs) > 12:
-        lines.append(f"  ... {len(segs) - 12} more moves (summary.json, segments.csv)")
-    if crn:
-        ov = [c["overshoot_si"] for c in crn if c["overshoot_si"] is not None]
-        st = [c["settle_si"] for c in crn if c["settle_si"] is not None]
-        reach = [c["outer_reach_si"] for c in crn]
-        lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: outer reach {_span(reach)}, overshoot "
-                     f"{_span(ov)}, settle {_span(st)}")
-    for w in s.get("warnings", []):
-        lines.append(f"  warning: {w}")
-    print("\n".join(lines))
 
 
 registry.register("path", "what a nozzle following a tool path (G-code or a built-in path) lays on a fixed substrate, "

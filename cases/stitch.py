@@ -27,6 +27,13 @@ lays the W-pattern: past the alternating loops' fold it lands on the meanders (w
 of 0.01 it lands on the W-pattern: both attract there). Designing one then finds no
 setting, and ``stitch`` lists it among the coexisting patterns where it can occur.
 
+Tool paths: ``stitch --path FILE|SPEC --want PATTERN [--width-si W]`` gives, for every move of a
+G-code file (or a built-in path, as in the ``path`` case), the feed rates at which the GM lays
+that stitch and nothing else at the move's height, chooses one (the move's own when it is
+inside, else the nearest; with ``--width-si``, the one of that width) and writes the file
+again with them (``designed.gcode``), checked by laying the designed path
+(:func:`solver.studies.toolpath.design.run_path_design`).
+
 Thin ice (:func:`solver.studies.stitch.thin_ice`): inertia (criterion U_c R_c^3/(nu a_c^2), and the
 coil re-solved with inertia at this height, ``--inertia-check``), surface tension (criterion
 gamma/(rho nu U_c); with ``--gamma-si`` the coil is also solved without it), a nozzle too
@@ -49,6 +56,7 @@ from solver.framework import registry
 from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.studies.stitch import DESIGN_PATTERNS
 from solver.studies.stitch_params import StitchBase, check_base, pair, with_height
+from solver.studies.toolpath.design import WANTS
 
 
 @dataclass(frozen=True)
@@ -75,11 +83,22 @@ class StitchParams(StitchBase):
                            "about a minute; its folder goes to simulation/)")
     simulate_periods: float = param(40.0, "with --simulate: the longest simulated run, in coiling periods",
                                     range=Range(1, 1e4, False, False))
+    path: str | None = param(None, "a tool path to design (G-code file, or a built-in spec as in the path case): "
+                             "with --want, the feed rate of every move (designed.gcode)", optional=True)
+    want: str | None = param(None, "with --path: the stitch every move should lay", choices=WANTS, optional=True)
+    width_si: float | None = param(None, "with --want: its width across the path", "m", range=POSITIVE,
+                                   optional=True)
+    rapid: float | None = param(None, "with --path: the speed of G0 moves in the file", "m/s", range=POSITIVE,
+                                optional=True)
 
 
 def check(p: StitchParams) -> None:
-    """SI input; forward (--V-si) or inverse (--design --wavelength-si), never a mix."""
+    """SI input; forward (--V-si), inverse (--design --wavelength-si) or a tool path (--path --want), never a mix."""
     g = given(p)
+    if p.path is not None or {"want", "width_si", "rapid"} & g:
+        from solver.studies.toolpath.design import check_path_design
+        check_path_design(p)
+        return
     if p.design is None:
         for name in ("wavelength_si", "V_si_range", "design_height", "H_si_range", "H_points"):
             if name in g:
@@ -122,6 +141,9 @@ def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     from solver.framework.results import write_json
     from solver.studies.stitch_run import run_stitch, summary_text
 
+    if p.path is not None:
+        from solver.studies.toolpath.design import path_design_text as summary_text
+        from solver.studies.toolpath.design import run_path_design as run_stitch
     out, record = run_stitch(p, ctx)
     write_json(ctx.out / "params.json", {**as_dict(p), **record})
     summary = plot_folder(ctx.out, "stitch", out, draw=p.plots)

@@ -1,4 +1,4 @@
-"""The geometrical model along a tool path (:mod:`solver.gm.path`, :mod:`solver.gm.path_studies`).
+"""The geometrical model along a tool path (:mod:`solver.gm.path`, :mod:`solver.studies.toolpath.gm_studies`).
 
 Units are the GM's (R_c, arc length U_c t, speeds over U_c). Laying runs use a setup whose
 coil is given (R_c = U_c = 1), so no FE solve is needed here.
@@ -15,9 +15,9 @@ from solver.gm.curvature import seed_law
 from solver.gm.model import GM, trace
 from solver.gm.orbits import find_orbit
 from solver.gm.path import Leg, OrbitCache, classify_leg, integrate_path
-from solver.gm.path_studies import _unit_setup, circle_frequency, corner, decay_rate, ramp_transitions
 from solver.studies.toolpath.builtin import build
 from solver.studies.toolpath.geometry import Move, ToolPath
+from solver.studies.toolpath.gm_studies import _unit_setup, circle_frequency, corner, decay_rate, ramp_transitions
 from solver.studies.toolpath.laying import lay
 
 LAW = seed_law()

@@ -22,7 +22,7 @@ def setup_table():
     from solver.gm.curvature import seed_law
     from solver.rod.model import Thread
     from solver.rod.problem import Discretisation
-    from solver.studies.stitch import GMTable
+    from solver.studies.stitch_table import GMTable
     from solver.studies.toolpath.laying import Setup
 
     d = to_dimensionless(1e-2, 9.81, 0.0217, 1.08e-3, 8.5e-8)
@@ -94,3 +94,44 @@ def test_builtin_paths_written_as_gcode_read_back():
     assert len(qz.moves) == 4
     assert qz.moves[-1].end == pytest.approx(z.moves[-1].end, abs=1e-9)
     assert math.isclose(qz.length, z.length, rel_tol=1e-6)
+
+
+THREAD = ["--nu", "1e-2", "--a0-si", "1.08e-3", "--Q-si", "8.5e-8"]
+
+
+def test_stitch_path_from_the_command_line(tmp_path):
+    """``stitch --path FILE --want meanders``: designed.gcode (every move at a feed inside the window),
+    path_design.csv and the summary's path_design; exit 0 even where a move cannot settle."""
+    import json
+
+    from helpers import run_case
+    out = tmp_path / "sd"
+    p = run_case("stitch", "--path", DEMO, "--want", "meanders", *THREAD, "--gm-points", 41, "--cells", 30,
+                 "--no-plots", "--no-progress", out=out, timeout=300)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    d = s["path_design"]
+    assert d["want"] == "meanders" and d["found"] and len(d["moves"]) == 4
+    q = read_gcode(out / "designed.gcode")
+    for m, mv in zip(d["moves"], q.moves):
+        lo, hi = m["windows_V_si"][0]
+        assert lo * (1 - 1e-8) <= mv.speed <= hi * (1 + 1e-8)
+    assert (out / "path_design.csv").stat().st_size > 0 and "designed for meanders" in p.stdout
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--want", "meanders"], "--want is used only with --path"),
+    (["--path", str(DEMO)], "--path needs --want"),
+    (["--path", str(DEMO), "--want", "meanders", "--V-si", "0.01"], "--V-si and --path contradict"),
+    (["--path", str(DEMO), "--want", "W_pattern"], "argument --want: invalid choice"),
+    (["--path", "/no/such.gcode", "--want", "meanders"], "no such file"),
+    (["--path", "line:length=0.1,speed=0.01", "--want", "meanders"], "--H-si"),
+])
+def test_stitch_path_bad_input(tmp_path, args, needle):
+    from helpers import error_lines, run_case
+    out = tmp_path / "res"
+    p = run_case("stitch", *args, *THREAD, "--no-progress", out=out, timeout=120)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = error_lines(p.stderr)
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert not out.exists()

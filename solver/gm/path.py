@@ -421,7 +421,6 @@ class OrbitCache:
         """
         from solver.gm.model import GM
         from solver.gm.orbits import detect_symmetry, name_orbit, orbit_trajectory, refine
-        from solver.studies.stitch import extent
 
         model = GM(v, self.law)
         orb = refine(model, u, T, False, w, h=self.h)
@@ -433,8 +432,8 @@ class OrbitCache:
         pattern, sig = name_orbit(model, orb, crossings=False)
         _, one = orbit_trajectory(model, orb, 1, points_per_period=4000)
         rec = dict(orbit=orb, pattern=pattern, signature=sig.as_dict(), T=float(orb.T), stable=orb.stable,
-                   width=extent(one[:-1, 1]), edge_left=_peak(-one[:-1, 1]), edge_right=_peak(one[:-1, 1]),
-                   samples=_wrap(one[:-1]), lateral=-one[:-1, 1])
+                   width=_peak(one[:-1, 1]) + _peak(-one[:-1, 1]), edge_left=_peak(-one[:-1, 1]),
+                   edge_right=_peak(one[:-1, 1]), samples=_wrap(one[:-1]), lateral=-one[:-1, 1])
         self.orbits.setdefault(v, []).append(rec)
         return rec
 

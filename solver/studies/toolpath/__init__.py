@@ -6,5 +6,9 @@
 * :mod:`~solver.studies.toolpath.laying`: the laying models' interface and the measurements
   that follow from a laid trace (corners: overshoot, settling);
 * :mod:`~solver.studies.toolpath.gm_laying`: the geometrical model as a laying model
-  (:mod:`solver.gm.path` integrates it along the path).
+  (:mod:`solver.gm.path` integrates it along the path);
+* :mod:`~solver.studies.toolpath.gm_studies`: the checks the README quotes (circles, corners
+  at chosen phases, speed ramps);
+* :mod:`~solver.studies.toolpath.run`: what the ``path`` case runs (reading, laying, tables);
+* :mod:`~solver.studies.toolpath.design`: feed rates for a wanted stitch (``stitch --path``).
 """

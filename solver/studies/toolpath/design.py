@@ -2,7 +2,7 @@
 
 For every move of a tool path, at its fall height (its coil's U_c and R_c), the belt
 speeds at which the GM lays the wanted pattern *and nothing else* are the pattern's clean
-windows of V/U_c (:func:`solver.studies.stitch.clean_windows`, on the up and down sweeps of
+windows of V/U_c (:func:`solver.studies.stitch_design.clean_windows`, on the up and down sweeps of
 the table ``stitch`` already builds: the pattern of both sweeps, no coexisting attractor,
 cut at the FE rod's onset of meandering). Along a path the uniqueness matters more than on
 a belt: every corner, arc and speed change disturbs the thread, and a disturbed thread may
@@ -44,7 +44,7 @@ MARGIN_V = 0.005
 
 def windows_v(table, want: str, margin: float = MARGIN_V) -> list[tuple[float, float]]:
     """The clean windows of ``want`` in V/U_c, shrunk by ``margin`` on both sides (empty ones dropped)."""
-    from solver.studies.stitch import clean_windows
+    from solver.studies.stitch_design import clean_windows
     out = []
     for lo, hi in clean_windows(table, want):
         a, b = lo + margin if lo > 0 else max(lo, 1e-3), hi - margin
@@ -97,7 +97,7 @@ def design(path: ToolPath, setup: Setup, table, want: str, width_si: float | Non
     Args:
         path: the tool path (SI).
         setup: the thread (as for :func:`~solver.studies.toolpath.laying.lay`).
-        table: the GM's sweeps (:class:`solver.studies.stitch.GMTable`).
+        table: the GM's sweeps (:class:`solver.studies.stitch_table.GMTable`).
         want: one of :data:`WANTS`.
         width_si: the wanted width across the path, m (None: any).
         margin: distance kept from the windows' edges, V/U_c.
@@ -249,12 +249,11 @@ def read_path_arg(arg: str, rapid: float | None = None, flag: str = "--path") ->
     """A G-code file, or a built-in path spec (``line:...``, ``circle:...``, ``zigzag:...``) if no such file."""
     from pathlib import Path
 
-    from solver.studies.toolpath.builtin import KINDS, build
+    from solver.studies.toolpath.builtin import build
     from solver.studies.toolpath.gcode import read_gcode
 
-    kind = arg.split(":", 1)[0].strip().lower()
-    if ":" in arg and kind in KINDS and not Path(arg).exists():
-        return build(arg)
+    if re.match(r"^\s*[A-Za-z]+\s*:", arg) and not Path(arg).exists():
+        return build(arg)      # a spec (an unknown kind is refused by name)
     return read_gcode(arg, rapid=rapid, flag=flag)
 
 
@@ -291,3 +290,93 @@ def design_report(path_arg: str, want: str, width_si: float | None, setup: Setup
     out = {k: v for k, v in res.items() if k != "path"}
     out.update(source=tp.source, file="designed.gcode", reader_warnings=tp.warnings)
     return out
+
+
+def check_path_design(p) -> None:
+    """The rules of ``stitch --path FILE|SPEC --want PATTERN [--width-si W] [--rapid V]``.
+
+    Raises:
+        ParameterError: a missing partner (--path, --want), a belt option given too
+            (--V-si, --design and its options), an unreadable path, a missing height.
+    """
+    from solver.framework.params import ParameterError, given
+    from solver.studies.toolpath.run import check_heights
+
+    g = given(p)
+    if p.path is None:
+        which = next(n for n in ("want", "width_si", "rapid") if n in g)
+        raise ParameterError(f"--{which.replace('_', '-')} is used only with --path FILE|SPEC (a tool path to design)")
+    if p.want is None:
+        raise ParameterError(f"--path needs --want (one of {', '.join(WANTS)}): the stitch every move should lay")
+    for name in ("V_si", "design", "wavelength_si", "V_si_range", "design_height", "H_si_range", "H_points",
+                 "simulate"):
+        if name in g:
+            raise ParameterError(f"--{name.replace('_', '-')} and --path contradict each other: --path designs the "
+                                 "feed rate of every move of a tool path (--V-si, --design are for a belt)")
+    check_heights(p, read_path_arg(p.path, p.rapid))
+
+
+def run_path_design(p, ctx) -> tuple[dict, dict]:
+    """What ``stitch --path`` runs: the GM table, the design of every move, its check along the path.
+
+    Writes ``designed.gcode``, ``path_design.csv`` and ``speeds.csv`` (the GM's patterns against
+    speed at the first move's height, for ``stitch``'s picture of them) into ``ctx.out``.
+
+    Returns:
+        (the summary, the thread's record for ``params.json``).
+    """
+    import time
+
+    from solver.studies.stitch_run import _write_speeds
+    from solver.studies.stitch_table import GMTable
+    from solver.studies.toolpath.run import setup_of
+
+    t0 = time.perf_counter()
+    tp = read_path_arg(p.path, p.rapid)
+    setup, record = setup_of(p, ctx, tp)
+    bar = None
+    if ctx.progress:
+        from tqdm import tqdm
+        bar = tqdm(total=2 * p.gm_points, desc="GM sweeps", unit="orbit", leave=False)
+    table = GMTable(setup.law, p.gm_points, p.h, progress=bar.update if bar else None)
+    if bar:
+        bar.close()
+    t_gm = time.perf_counter() - t0
+    rep = design_report(p.path, p.want, p.width_si, setup, table, ctx.out, p.rapid)
+    first = tp.moves[0].height if tp.moves[0].height is not None else setup.default_height
+    coil = coil_at(setup, first)
+    _write_speeds(ctx.out, table, coil, setup.scales)
+    sc = setup.scales
+    out = {"path_design": rep, "pattern": None, "U_c_si": coil.U_c * sc.speed, "R_c": coil.R_c, "U_c": coil.U_c,
+           "H_si": coil.H * sc.length, "coil_si": coil.si(sc), "V_si": None,
+           "warnings": list(rep.get("reader_warnings", [])), "gm_intervals": table.intervals,
+           "params": {**_as_dict(p), **record}, "law": setup.law.describe(),
+           "timings_s": {"gm_sweeps": t_gm, "total": time.perf_counter() - t0}}
+    if not rep["found"]:
+        out["warnings"].append("some moves could not be designed: " + rep["statement"])
+    return out, record
+
+
+def _as_dict(p) -> dict:
+    from solver.framework.params import as_dict
+    return as_dict(p)
+
+
+def path_design_text(s: dict) -> str:
+    """The lines ``stitch --path`` prints: the statement, then per move its window and chosen feed (up to 12)."""
+    d = s["path_design"]
+    src = d["source"] if d["source"].startswith("--") else f"--path {d['source']}"
+    lines = [f"stitch {src} --want {d['want']}: {d['statement']}; written to {d['file']}"]
+    for m in d["moves"][:12]:
+        rng = ", ".join(f"{lo:.5g}..{hi:.5g}" for lo, hi in m["feed_ranges"]) or "none"
+        what = (f"F {m['chosen_feed']:.5g} {m['feed_unit']}" + (" (changed)" if m["changed"] else " (kept)")
+                if m["designed"] else f"not designed: {m.get('note', '')}")
+        laid = m.get("laid", {})
+        lines.append(f"  move {m['index']}" + (f" (line {m['line']})" if m["line"] else "")
+                     + f": window F {rng} {m['feed_unit']}; {what}"
+                     + (f"; lays {laid['pattern']}" if laid else ""))
+    if len(d["moves"]) > 12:
+        lines.append(f"  ... {len(d['moves']) - 12} more moves (summary.json, path_design.csv)")
+    for w in s.get("warnings", []):
+        lines.append(f"  warning: {w}")
+    return "\n".join(lines)

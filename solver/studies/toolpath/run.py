@@ -1,0 +1,142 @@
+"""What the ``path`` case runs: read the tool path, lay it, measure it, write its tables.
+
+The case (``cases/path.py``) holds the parameters and the results folder; this module the
+rest (:func:`run_path`), and the rules that ``stitch --path`` shares with it: where a tool
+path comes from (:func:`read_path`) and which height the thread is built at when the
+file sets its own (:func:`thread_params`, :func:`check_heights`).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from solver.framework.params import ParameterError, as_dict, given
+from solver.rod.parameters import si_given
+
+#: rows of trace.csv and path.csv at most (the trace is thinned evenly beyond)
+MAX_ROWS = 100_000
+
+
+def read_path(p):
+    """The tool path of ``p.gcode`` (with ``p.rapid``, ``p.ignore_z``) or of the built-in spec ``p.path``."""
+    if getattr(p, "gcode", None) is not None:
+        from solver.studies.toolpath.gcode import read_gcode
+        return read_gcode(p.gcode, rapid=p.rapid, ignore_z=p.ignore_z)
+    from solver.studies.toolpath.builtin import build
+    return build(p.path)
+
+
+def thread_params(p, tp):
+    """``p`` with the height the thread is built at: the file's first Z when SI input leaves out --H-si."""
+    from solver.studies.stitch_params import with_height
+    if si_given(p) and p.H_si is None and tp.z_before_first_move is not None:
+        return with_height(p, tp.z_before_first_move)
+    return p
+
+
+def check_heights(p, tp) -> None:
+    """SI input needs --H-si unless the tool path sets Z before its first move; then the stitch rules.
+
+    Raises:
+        ParameterError: one line naming --H-si, or the thread's rule that is broken.
+    """
+    from solver.studies.stitch_params import check_base
+    if si_given(p) and p.H_si is None and tp.z_before_first_move is None:
+        raise ParameterError("SI input needs the fall height --H-si (m): the tool path sets no Z before its "
+                             "first move")
+    check_base(thread_params(p, tp))
+
+
+def setup_of(p, ctx, tp):
+    """The laying :class:`~solver.studies.toolpath.laying.Setup` of the parameters, and the thread's record."""
+    from solver.framework.units import Scales
+    from solver.gm.cli import law_from
+    from solver.rod.parameters import disc_from, thread_from
+    from solver.studies.toolpath.laying import Setup
+
+    th, record = thread_from(thread_params(p, tp))
+    sc = Scales(p.nu, p.g)
+    return Setup(th, sc, th.H * sc.length, disc_from(p), ctx.petsc_options, law_from(p), p.h), record
+
+
+def run_path(p, ctx) -> tuple[dict, dict]:
+    """Lay the tool path of ``p`` with ``p.model`` and write ``trace.csv``, ``path.csv``, ``segments.csv``.
+
+    Returns:
+        (the summary without its pictures, the thread's record for ``params.json``).
+    """
+    from solver.studies.toolpath.laying import lay
+
+    t0 = time.perf_counter()
+    tp = read_path(p)
+    setup, record = setup_of(p, ctx, tp)
+    res = lay(tp, setup, p.model)
+    laid = res.pop("laid")
+    warnings = res.pop("warnings")
+    g = given(p)
+    if p.gcode is not None and tp.z_before_first_move is not None and ("H_si" in g or "H" in g):
+        flag = "--H-si" if "H_si" in g else "--H"
+        warnings.append(f"{flag} was not used: the file sets the fall height (Z) before its first move")
+    write_tables(ctx.out, laid, res["segments"])
+    timings = res.pop("timings")
+    summary = {"model": p.model, "source": tp.source, "moves": len(tp.moves), **res,
+               "wall_time_s": {**timings, "total": time.perf_counter() - t0},
+               "params": {**as_dict(p), **record}, "law": setup.law.describe(), "warnings": warnings,
+               "files": ["summary.json", "params.json", "segments.csv", "trace.csv", "path.csv"]}
+    return summary, record
+
+
+def write_tables(folder, laid, segs) -> None:
+    """``trace.csv`` and ``path.csv`` (mm, thinned to :data:`MAX_ROWS`) and ``segments.csv``."""
+    from solver.framework.results import write_columns
+
+    n = laid.t.size
+    stride = max(1, math.ceil(n / MAX_ROWS))
+    rows = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
+    write_columns(folder / "trace.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.trace[rows, 0],
+                                         "y_mm": 1e3 * laid.trace[rows, 1], "segment": laid.segment[rows]})
+    write_columns(folder / "path.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.nozzle[rows, 0],
+                                        "y_mm": 1e3 * laid.nozzle[rows, 1], "segment": laid.segment[rows]})
+    keys = ("index", "line", "kind", "length_si", "speed_si", "height_si", "U_c_si", "R_c_si", "V_over_U_c",
+            "pattern", "settled", "period_si", "wavelength_si", "width_si", "settle_si")
+    write_columns(folder / "segments.csv", {k: [np.nan if s[k] is None else s[k] for s in segs] for k in keys})
+
+
+def _mm(x) -> str:
+    return "-" if x is None else f"{1e3 * x:.4g} mm"
+
+
+def _span(xs) -> str:
+    if not xs:
+        return "-"
+    lo, hi = min(xs), max(xs)
+    return f"{1e3 * lo:.3g} mm" if hi == lo else f"{1e3 * lo:.3g} to {1e3 * hi:.3g} mm"
+
+
+def summary_text(s: dict) -> str:
+    """The few lines the case prints: the path, the coils, each move (up to 12), the corners, the warnings."""
+    segs, crn = s["segments"], s["corners"]
+    lines = [f"path: {s['moves']} moves from {s['source']}, {_mm(s['path_length_si'])} in {s['duration_si']:.4g} s "
+             f"({s['model']}); laid thread {_mm(s['laid_length_si'])}"]
+    for c in s["coils"]:
+        lines.append(f"  coil at H = {_mm(c['H_si'])}: U_c = {1e3 * c['U_c_si']:.5g} mm/s, R_c = {_mm(c['R_c_si'])}")
+    for g in segs[:12]:
+        lines.append(f"  move {g['index']}" + (f" (line {g['line']})" if g["line"] else "")
+                     + f": {_mm(g['length_si'])} at {1e3 * g['speed_si']:.4g} mm/s, V/U_c = {g['V_over_U_c']:.4g}: "
+                     + f"{g['pattern']}" + ("" if g["period_si"] is None else
+                                            f", period {g['period_si']:.4g} s, wavelength {_mm(g['wavelength_si'])}")
+                     + ("" if g["width_si"] is None else f", width {_mm(g['width_si'])}")
+                     + ("" if g["settle_si"] is None else f", settled after {_mm(g['settle_si'])}"))
+    if len(segs) > 12:
+        lines.append(f"  ... {len(segs) - 12} more moves (summary.json, segments.csv)")
+    if crn:
+        ov = [c["overshoot_si"] for c in crn if c["overshoot_si"] is not None]
+        st = [c["settle_si"] for c in crn if c["settle_si"] is not None]
+        reach = [c["outer_reach_si"] for c in crn]
+        lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: outer reach {_span(reach)}, overshoot "
+                     f"{_span(ov)}, settle {_span(st)}")
+    for w in s.get("warnings", []):
+        lines.append(f"  warning: {w}")
+    return "\n".join(lines)

@@ -33,7 +33,8 @@ from solver.framework.results import write_csv
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
 from solver.rod.scenes import belt_io
-from solver.rod.scenes.belt import BeltOptions, simulate
+from solver.rod.scenes.belt import BeltOptions
+from solver.rod.scenes.meander_run import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"

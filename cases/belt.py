@@ -101,22 +101,6 @@ def cost(p: BeltParams) -> float:
     return 3.0 + 0.15 * min(p.periods, 40.0) * p.cells * p.degree / 120 * (1e-5 / p.tol) ** (1 / 3)
 
 
-def belt_speed(p, U_c: float) -> float:
-    """The dimensionless belt speed from --V-over-Uc, --V or --V-si."""
-    if p.V_si is not None:
-        from solver.framework.units import Scales
-        return p.V_si / Scales(p.nu, p.g).speed
-    if p.V is not None:
-        return p.V
-    return (0.15 if p.V_over_Uc is None else p.V_over_Uc) * U_c
-
-
-def options_from(p):
-    """The :class:`~solver.rod.scenes.belt.BeltOptions` of the parameters."""
-    from solver.rod.scenes.belt import BeltOptions
-    return BeltOptions(tol=p.tol, order=p.order, return_tol=p.return_tol, measure_periods=p.measure_periods)
-
-
 def run(p: BeltParams, ctx: registry.RunContext) -> dict:
     """Run, classify, write the results folder."""
     from tqdm import tqdm
@@ -126,31 +110,21 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
     th, record = thread_from(p)
     disc = disc_from(p)
     ref = belt_io.prepare(th, disc, ctx.petsc_options)
-    V = belt_speed(p, ref.U_c)
+    V = belt_io.belt_speed(p, ref.U_c)
     params = {**as_dict(p), **record, "V": V}
     meta = {"case": "belt", "params": params}
     resume = None
     ck_path = ctx.resume_dir / "checkpoint.npz" if ctx.resume_dir is not None else None
     if ck_path is not None and ck_path.is_file():
         ck, m = belt_io.load_checkpoint(ck_path)
-        if m == belt_io_meta(meta):
+        if m == belt_io.checkpoint_meta(meta):
             resume = ck
             log.info("resuming the interrupted run from t = %.6g", float(ck["t"]))
         else:
             log.info("a checkpoint of other parameters is in %s: starting afresh", ctx.resume_dir)
     state, start = None, p.start
     if p.restart is not None and resume is None:
-        state, smeta = belt_io.load_checkpoint(Path(p.restart) / "checkpoint.npz")
-        prev = smeta.get("params", {}).get("dimensionless", {})
-        mine = record["dimensionless"]
-        if any(abs(prev.get(k, mine[k]) - mine[k]) > 1e-12 * max(1.0, abs(mine[k])) for k in ("H", "a0", "U0")):
-            raise ParameterError(f"--restart {p.restart}: that run's thread (H, a0, U0 = {prev.get('H')}, "
-                                 f"{prev.get('a0')}, {prev.get('U0')}) is not this one")
-        mesh = ("cells", "degree", "grading", "grading_width", "grading_nozzle", "grading_nozzle_width")
-        if any(smeta.get("params", {}).get(k) != getattr(p, k) for k in mesh):
-            raise ParameterError(f"--restart {p.restart}: that run's mesh differs (give the same --cells, --degree, "
-                                 "--grading)")
-        start = "state"
+        state, start = belt_io.restart_state(Path(p.restart), p, record), "state"
     t_max = p.periods * ref.T_c
     bar = tqdm(total=round(t_max, 3), disable=not ctx.progress, desc=f"belt V/U_c={V / ref.U_c:.3g}",
                unit="t", bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}]")
@@ -161,9 +135,10 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
 
     t0 = time.perf_counter()
     try:
-        sim, res = belt_io.run_belt(ref, V, options=options_from(p), start=start, state=state,
+        sim, res = belt_io.run_belt(ref, V, options=belt_io.options_from(p), start=start, state=state,
                                     perturbation=p.perturbation, ramp=p.ramp, t_max=t_max, progress=progress,
-                                    checkpoint_path=ck_path, checkpoint_meta=belt_io_meta(meta), resume=resume,
+                                    checkpoint_path=ck_path, checkpoint_meta=belt_io.checkpoint_meta(meta),
+                                    resume=resume,
                                     petsc_options=ctx.petsc_options)
     finally:
         bar.close()
@@ -173,39 +148,10 @@ def run(p: BeltParams, ctx: registry.RunContext) -> dict:
                  total_wall_time_s=wall + ref.wall_time_s,
                  section="y through its running mean, upward; (x, theta) returns within return_tol times "
                          "min(1, lateral range / R_c), twice in a row, smallest period")
-    summary = belt_io.write_case_folder(ctx.out, sim, res, ref, params, belt_io_meta(meta), draw=p.plots,
+    summary = belt_io.write_case_folder(ctx.out, sim, res, ref, params, belt_io.checkpoint_meta(meta), draw=p.plots,
                                         extra=extra)
-    _report(summary)
+    belt_io.report(summary)
     return summary
-
-
-def belt_io_meta(meta: dict) -> dict:
-    """The checkpoint's record: the parameters, without the ones that do not change the run."""
-    import json
-    prm = dict(meta["params"])
-    for k in ("plots", "periods"):
-        prm.pop(k, None)
-    return json.loads(json.dumps({**meta, "params": prm}, sort_keys=True, default=str))
-
-
-def _fmt(v, f=".5g"):
-    return "-" if v is None else format(v, f)
-
-
-def _report(s: dict) -> None:
-    lines = [f"belt, V = {s['V']:.6g} = {s['V_over_U_c']:.4g} U_c  (U_c = {s['U_c']:.6g}, Omega_c = "
-             f"{s['Omega_c']:.6g}, R_c = {s['R_c']:.5g})",
-             f"  pattern: {s['pattern']}" + ("" if not s["reason"] else f"  ({s['reason']})"),
-             f"  period {_fmt(s['period'])}  frequency/Omega_c {_fmt(s['frequency_over_Omega_c'])}  wavelength "
-             f"{_fmt(s['wavelength'])}  amplitude/R_c {_fmt(s['amplitude_over_R_c'], '.4g')}  U_contact/U_c "
-             f"{_fmt(s['U_contact_mean_over_U_c'], '.4g')}",
-             f"  {s['simulated_time']:.4g} time units ({s['simulated_time'] / s['T_c']:.3g} coiling periods) in "
-             f"{s['steps']} steps ({s['rejected_steps']} rejected), {s['wall_time_s']:.2f} s wall "
-             f"({s['wall_time_per_coiling_period_s']:.3f} s per coiling period)",
-             f"  events: {s['touchdowns']} touchdowns, {s['rolls']} rolls, {s['sticks']} sticks; checks: mass "
-             f"{s['mass_balance']:.1e}, power {s['power_balance']:.1e}, penetration "
-             f"{s['max_penetration_over_R_c']:.1e} R_c"]
-    print("\n".join(lines))
 
 
 registry.register("belt", "thread laid on a moving belt, in time: stitch pattern, period, trace (FE rod, PETSc TS)",

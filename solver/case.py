@@ -14,7 +14,9 @@ to PETSc. Exit status: 0 on success; 2 on bad input, on a size that cannot fit i
 flags and the memory they need, see :mod:`solver.framework.memory`), on a results folder
 that may not be written, or on a solve that failed (one line on stderr, no traceback, nothing left behind:
 no results folder, no resume folder, none of the parent folders of ``--out`` the run
-created); 130 on Ctrl-C and 143 on SIGTERM (no results written; a resumable case keeps its
+created); 1 when a time-dependent run could not go on (its results folder is written all the
+same, with ``status: failed``, the reason and what it recorded up to then); 130 on Ctrl-C and
+143 on SIGTERM (no results written; a resumable case keeps its
 resume folder ``.<out>.resume`` and continues from where it stopped when run again). A run
 started in the background by a script (``cmd &`` in a shell without job control) inherits
 SIGINT ignored, as the shell intends (the terminal's Ctrl-C is not for it), and leaves it
@@ -330,6 +332,7 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
     signal.signal(signal.SIGTERM, _terminate)
     t0 = time.perf_counter()
     works = rank == 0 or spec.parallel
+    summary = None
     folder = ResultsFolder(ns.out, spec.name, overwrite=ns.overwrite, resumable=spec.resumable,
                            comm=comm if size > 1 else None)
     try:
@@ -341,7 +344,7 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
                     if rank != 0:
                         # the other ranks of a parallel case work silently: rank 0 reports
                         stack.enter_context(contextlib.redirect_stdout(stack.enter_context(open(os.devnull, "w"))))
-                    spec.run(prm, ctx)
+                    summary = spec.run(prm, ctx)
     except (ParameterError, SolveError) as e:
         if isinstance(e, OutputError) and e.quiet:
             return 2
@@ -368,6 +371,13 @@ def _run(argv: list[str], rank: int, size: int, comm) -> int:
         return 2
     if rank == 0:
         print(f"results: {ns.out}  ({time.perf_counter() - t0:.2f} s)")
+    if isinstance(summary, dict) and summary.get("status") == "failed":
+        # a run that could not go on is a result: its folder is written (status, reason, what
+        # it recorded), and the exit status says it failed
+        if rank == 0:
+            print(f"{prog}: error: the run failed: {summary.get('reason', '')}; what it recorded is in {ns.out}",
+                  file=sys.stderr)
+        return 1
     return 0
 
 

@@ -13,7 +13,7 @@ from solver.numerics.eigen import assemble_pencil, dense_spectrum, solve_pencil,
 from solver.rod.fem import FirstOrderBVP
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
-from solver.rod.scenes.belt import QuasiStaticStepper
+from solver.rod.scenes.meander_run import QuasiStaticStepper
 from solver.rod.scenes.onset import backward_euler_image, fit_rate, onset
 from solver.rod.scenes.stability import MeanderStability
 

@@ -73,12 +73,13 @@ ALLOWED_TERMS = ("gravity", "stretching", "bending", "twist", "surface_tension")
 #: laid volume (over Q, so in units of time) and the laid length, carried by rows
 #: :math:`\dot V_l = A(L)(W(L) - \dot L)/Q` and :math:`\dot L_l = W(L) - \dot L` (the laying
 #: speed). They do not feed back on the thread. The belt scene also switches the contact
-#: between two modes (the Constant ``stuck``, 0 or 1; see :mod:`solver.rod.scenes.belt`): laying,
-#: with the rows :math:`z(L) = 0` and :math:`d_z(L) = 0` (the tangency; together with the
+#: between two modes (the Constant ``stuck``, 0 or 1; see :mod:`solver.rod.scenes.belt.contact`):
+#: laying, with the rows :math:`z(L) = h` and :math:`d_z(L) = d_{z,c}` (the tangency; with the
 #: vertical no-slip it replaces, equivalent while material is laid, but regular when the
-#: laying speed vanishes), and stuck, with the rows :math:`\dot L = W(L)` (no material
-#: passes the contact, which is then a material point moving with the belt) and the
-#: vertical no-slip :math:`u_z(L) = 0`.
+#: laying speed vanishes), and stuck, with the rows :math:`\dot L = W(L)` (no material passes
+#: the contact, which is then a material point moving with the belt) and :math:`z(L) = h`
+#: (the vertical no-slip follows). The contact height ``h`` and slope ``dz`` are Constants
+#: (0 but after a flat heel is laid, when the new contact keeps the slope it had).
 LAID = ["Vl", "Ll"]
 
 
@@ -113,7 +114,8 @@ class QuasiStaticRod:
         if mass not in MASS_FORMS:
             raise ValueError(f"mass must be one of {', '.join(MASS_FORMS)}, got {mass!r}")
         names = (STATE if mass == "flux" else AREA_STATE) + (LAID if laid else [])
-        rod = self.rod = RodProblem(thread, disc, names, "lab", extra_constants={"V": float(V), "stuck": 0.0},
+        consts = {"V": float(V), "stuck": 0.0, "h": 0.0, "dz": 0.0}
+        rod = self.rod = RodProblem(thread, disc, names, "lab", extra_constants=consts,
                                     time_dependent=True, flux="q" if mass == "flux" else None,
                                     area="A" if mass == "area" else None)
         R, c, b = rod.R, rod.c, rod.bvp
@@ -140,8 +142,9 @@ class QuasiStaticRod:
                 rhs[nm] = 0.0 * b[nm]
             contact["Vl"] = ut[i["Vl"]] - R.A * laying / R.Q
             contact["Ll"] = ut[i["Ll"]] - laying
-            contact["L"] = (1.0 - c.stuck) * contact["L"] + c.stuck * laying / c.U0
-            contact["N2"] = (1.0 - c.stuck) * R.d[2] + c.stuck * contact["N2"]
+            height = R.x[2] - c.h
+            contact["L"] = (1.0 - c.stuck) * height + c.stuck * laying / c.U0
+            contact["N2"] = (1.0 - c.stuck) * (R.d[2] - c.dz) + c.stuck * height
         rod.assemble(rhs, dirichlet, contact, petsc_options)
         self.F = rod.F
         self.bvp, self.c, self.ut, self.solver = b, c, rod.ut, rod.solver

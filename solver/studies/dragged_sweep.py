@@ -150,7 +150,7 @@ def meander_runs(thread, disc, sres, steady_prof: dict, speeds: Sequence[float],
     """
     if not speeds:
         return []
-    from solver.rod.scenes.belt import simulate
+    from solver.rod.scenes.meander_run import simulate
     from solver.rod.scenes.stability import MeanderStability
     stab = MeanderStability(thread, disc, petsc_options)
     dt = 2 * np.pi / (sres.Omega_c * 40)

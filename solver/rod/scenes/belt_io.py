@@ -143,14 +143,14 @@ def run_belt(ref: CoilReference, V: float, *, options=None, start: str = "coilin
 
 
 def belt_summary(sim, run, ref: CoilReference) -> dict:
-    """The summary of a belt run: pattern, period, sizes, checks and cost."""
-    c = {k: np.asarray(v) for k, v in sim.contact.items()}
-    periodic = bool(run.periodic) and run.pattern not in ("not_periodic", "other")
-    period = float(run.period) if np.isfinite(run.period) else None
+    """The summary of a belt run: status, pattern, period, sizes, events, checks and cost."""
+    c = {k: np.asarray(v) for k, v in sim.recorder.contact.items()}
+    periodic = bool(run.periodic) and run.pattern not in ("not_periodic", "other", "failed")
+    period = float(run.period) if np.isfinite(run.period) and run.status != "failed" else None
     m = sim.measured()
     if run.pattern == "straight":
         half_width = 0.0
-    elif m["t"].size:
+    elif m["t"].size and run.status != "failed":
         half_width = 0.5 * float(np.ptp(m["y"]))
     else:
         half_width = float("nan")
@@ -160,24 +160,31 @@ def belt_summary(sim, run, ref: CoilReference) -> dict:
         Uc_mean = float(np.sum(0.5 * (m["U_contact"][1:] + m["U_contact"][:-1]) * w) / np.sum(w))
     else:
         Uc_mean = float(c["U_contact"][-1]) if c["U_contact"].size else float("nan")
-    out = {"pattern": run.pattern, "periodic": periodic, "reason": run.reason,
+    n_periods = (sim.t - sim.t0) / ref.T_c
+    rec = sim.recorder
+    out = {"status": run.status, "pattern": run.pattern, "periodic": periodic, "reason": run.reason,
            "period": period, "frequency_over_Omega_c": (2 * math.pi / period / ref.Omega_c) if period else None,
            "wavelength": sim.V * period if period else None,
            "amplitude_over_R_c": half_width / ref.R_c,
            "U_contact_mean_over_U_c": Uc_mean / ref.U_c,
            "V": sim.V, "V_over_U_c": sim.V / ref.U_c, "U_c": ref.U_c, "Omega_c": ref.Omega_c, "R_c": ref.R_c,
            "T_c": ref.T_c, "simulated_time": float(sim.t - sim.t0), "steps": int(run.steps),
-           "rejected_steps": int(run.rejected_steps), "touchdowns": int(run.touchdowns), "rolls": int(run.rolls),
-           "sticks": int(run.sticks), "mass_balance": float(run.mass_balance),
+           "rejected_steps": int(run.rejected_steps), "retries": int(run.retries),
+           "touchdowns": run.touchdowns, "rolls": run.rolls, "sticks": run.sticks,
+           "events": dict(run.events),
+           "touchdowns_per_period": run.touchdowns / max(n_periods, 1e-300),
+           "mass_balance": float(run.mass_balance),
            "power_balance": float(run.power_balance), "max_penetration": float(run.max_penetration),
            "max_penetration_over_R_c": float(run.max_penetration) / ref.R_c,
-           "event_remap_error": float(sim.max_remap_error),
+           "max_tangent_defect": float(rec.max_tangent_defect),
+           "max_press_over_R_c": float(rec.max_press) / ref.R_c,
+           "event_remap_error": float(rec.max_remap_error),
            "return_distance": float(run.return_distance), "periods_measured": sim.n_measured if period else 0,
            "measure_from": None if not np.isfinite(run.measure_from) else float(run.measure_from - sim.t0),
-           "signature": run.signature, "decay_rate": getattr(sim, "decay_rate", None),
-           "laid_length": float(sim._nodal()[0, sim.i["Ll"]]), "belt_travel": float(sim.belt_position(sim.t)),
+           "signature": run.signature, "decay_rate": sim.detector.decay_rate,
+           "laid_length": float(sim.nodal()[0, sim.i["Ll"]]), "belt_travel": float(sim.belt.position(sim.t)),
            "wall_time_s": float(run.wall_time_s),
-           "wall_time_per_coiling_period_s": float(run.wall_time_s) / max((sim.t - sim.t0) / ref.T_c, 1e-300),
+           "wall_time_per_coiling_period_s": float(run.wall_time_s) / max(n_periods, 1e-300),
            "integrator": run.stats}
     return out
 
@@ -187,12 +194,12 @@ def snapshot_table(sim, vals) -> dict:
     i = sim.i
     L = vals[0, i["L"]]
     return {"s": sim.bvp.sigma * L, "x": vals[:, i["x0"]], "y": vals[:, i["x1"]], "z": vals[:, i["x2"]],
-            "a": np.sqrt(sim.area(vals) / math.pi), "U": vals[:, i["U"]] * sim.thread.U0}
+            "a": np.sqrt(sim.geom.area(vals) / math.pi), "U": vals[:, i["U"]] * sim.thread.U0}
 
 
 def radius_profile(sim, ref: CoilReference) -> dict | None:
     """The time-averaged a(z) over the measured periods against steady coiling's, on the same heights."""
-    acc = sim._acc
+    acc = sim.recorder.radius_average
     prof = ref.problem.profiles()
     if acc.get("z") is None or acc["w"] <= 0:
         return None
@@ -212,10 +219,11 @@ def write_thread_series(out: Path, sim, name: str = "thread") -> list[str]:
     """
     import meshio
 
-    if not sim.snapshots:
+    snaps = sim.recorder.snapshots
+    if not snaps:
         return []
-    n = sim.snapshots[0][1].shape[0]
-    s0 = snapshot_table(sim, sim.snapshots[0][1])["s"]
+    n = snaps[0][1].shape[0]
+    s0 = snapshot_table(sim, snaps[0][1])["s"]
     ref_pts = np.column_stack([s0, np.zeros(n), np.zeros(n)])
     cells = [("line", np.column_stack([np.arange(n - 1), np.arange(1, n)]))]
     import contextlib
@@ -223,7 +231,7 @@ def write_thread_series(out: Path, sim, name: str = "thread") -> list[str]:
     # meshio writes the heavy data (.h5) relative to the working folder: write from the folder
     with contextlib.chdir(Path(out)), meshio.xdmf.TimeSeriesWriter(f"{name}.xdmf") as w:
         w.write_points_cells(ref_pts, cells)
-        for t, vals in sim.snapshots:
+        for t, vals in snaps:
             tab = snapshot_table(sim, vals)
             pos = np.column_stack([tab["x"], tab["y"], tab["z"]])
             w.write_data(float(t), point_data={"position": pos, "displacement": pos - ref_pts, "a": tab["a"],
@@ -234,13 +242,13 @@ def write_thread_series(out: Path, sim, name: str = "thread") -> list[str]:
 def write_belt_folder(out: Path, sim, run, ref: CoilReference, summary: dict, ck_meta: dict) -> list[str]:
     """contact.csv, trace.csv, snapshot.csv, radius_profile.csv, events.csv, thread.xdmf, checkpoint.npz."""
     out = Path(out)
-    c = {k: np.asarray(v) for k, v in sim.contact.items()}
+    c = {k: np.asarray(v) for k, v in sim.recorder.contact.items()}
     cols = ("x", "y", "r", "psi", "theta", "phi", "kappa", "kappa_z", "U_contact", "L", "laying")
     write_columns(out / "contact.csv", {"t": c["t"] - sim.t0, **{k: c[k] for k in cols}})
-    tr = {k: np.asarray(v) for k, v in sim.trace.items()}
+    tr = {k: np.asarray(v) for k, v in sim.recorder.trace.items()}
     write_columns(out / "trace.csv", {"t_laid": tr["t_laid"] - sim.t0, "x": tr["x"], "y": tr["y"], "a": tr["a"],
                                       "event": tr["event"]})
-    write_columns(out / "snapshot.csv", snapshot_table(sim, sim._nodal()))
+    write_columns(out / "snapshot.csv", snapshot_table(sim, sim.nodal()))
     ev = sim.events
     write_columns(out / "events.csv", {"kind": np.array([e.kind for e in ev], dtype=object),
                                        "t": np.array([e.t - sim.t0 for e in ev]),
@@ -248,7 +256,8 @@ def write_belt_folder(out: Path, sim, run, ref: CoilReference, summary: dict, ck
                                        "L_before": np.array([e.L_before for e in ev]),
                                        "laid_length": np.array([e.laid_length for e in ev]),
                                        "laid_volume": np.array([e.laid_volume for e in ev]),
-                                       "hanging_volume_change": np.array([e.hanging_volume_change for e in ev])})
+                                       "hanging_volume_change": np.array([e.hanging_volume_change for e in ev]),
+                                       "press": np.array([e.press for e in ev])})
     files = ["contact.csv", "trace.csv", "snapshot.csv", "events.csv"]
     rp = radius_profile(sim, ref)
     if rp is not None:
@@ -277,3 +286,75 @@ def write_case_folder(out: Path, sim, run, ref: CoilReference, params: dict, ck_
     write_json(out / "params.json", params)
     files = write_belt_folder(out, sim, run, ref, summary, ck_meta)
     return plot_folder(out, "belt", {**summary, "files": sorted(["summary.json", "params.json", *files])}, draw=draw)
+
+
+# -- the belt case's parameters and report -------------------------------------------------------------
+
+def belt_speed(p, U_c: float) -> float:
+    """The dimensionless belt speed from --V-over-Uc, --V or --V-si (default 0.15 U_c)."""
+    if p.V_si is not None:
+        from solver.framework.units import Scales
+        return p.V_si / Scales(p.nu, p.g).speed
+    if p.V is not None:
+        return p.V
+    return (0.15 if p.V_over_Uc is None else p.V_over_Uc) * U_c
+
+
+def options_from(p):
+    """The :class:`~solver.rod.scenes.belt.BeltOptions` of a case's parameters."""
+    from solver.rod.scenes.belt import BeltOptions
+    return BeltOptions(tol=p.tol, order=p.order, return_tol=p.return_tol, measure_periods=p.measure_periods)
+
+
+def checkpoint_meta(meta: dict) -> dict:
+    """The checkpoint's record: the parameters, without the ones that do not change the run."""
+    import json
+    prm = dict(meta["params"])
+    for k in ("plots", "periods"):
+        prm.pop(k, None)
+    return json.loads(json.dumps({**meta, "params": prm}, sort_keys=True, default=str))
+
+
+MESH_KEYS = ("cells", "degree", "grading", "grading_width", "grading_nozzle", "grading_nozzle_width")
+
+
+def restart_state(folder: Path, p, record: dict) -> dict:
+    """The final state of the belt run in ``folder``, checked to be of this thread and mesh.
+
+    Raises:
+        ParameterError: naming ``--restart``, when the thread or the mesh differ.
+    """
+    from solver.errors import ParameterError
+
+    state, smeta = load_checkpoint(Path(folder) / "checkpoint.npz")
+    prev = smeta.get("params", {}).get("dimensionless", {})
+    mine = record["dimensionless"]
+    if any(abs(prev.get(k, mine[k]) - mine[k]) > 1e-12 * max(1.0, abs(mine[k])) for k in ("H", "a0", "U0")):
+        raise ParameterError(f"--restart {folder}: that run's thread (H, a0, U0 = {prev.get('H')}, "
+                             f"{prev.get('a0')}, {prev.get('U0')}) is not this one")
+    if any(smeta.get("params", {}).get(k) != getattr(p, k) for k in MESH_KEYS):
+        raise ParameterError(f"--restart {folder}: that run's mesh differs (give the same --cells, --degree, "
+                             "--grading)")
+    return state
+
+
+def _fmt(v, f=".5g"):
+    return "-" if v is None else format(v, f)
+
+
+def report(s: dict) -> None:
+    """Print the run's outcome in a few lines."""
+    ev = s.get("events", {})
+    lines = [f"belt, V = {s['V']:.6g} = {s['V_over_U_c']:.4g} U_c  (U_c = {s['U_c']:.6g}, Omega_c = "
+             f"{s['Omega_c']:.6g}, R_c = {s['R_c']:.5g})",
+             f"  {s['status']}: {s['pattern']}" + ("" if not s["reason"] else f"  ({s['reason']})"),
+             f"  period {_fmt(s['period'])}  frequency/Omega_c {_fmt(s['frequency_over_Omega_c'])}  wavelength "
+             f"{_fmt(s['wavelength'])}  amplitude/R_c {_fmt(s['amplitude_over_R_c'], '.4g')}  U_contact/U_c "
+             f"{_fmt(s['U_contact_mean_over_U_c'], '.4g')}",
+             f"  {s['simulated_time']:.4g} time units ({s['simulated_time'] / s['T_c']:.3g} coiling periods) in "
+             f"{s['steps']} steps ({s['rejected_steps']} rejected, {s['retries']} retried), {s['wall_time_s']:.2f} s "
+             f"wall ({s['wall_time_per_coiling_period_s']:.3f} s per coiling period)",
+             "  events: " + (", ".join(f"{n} {k}s" for k, n in sorted(ev.items())) or "none") +
+             f"; checks: mass {s['mass_balance']:.1e}, power {s['power_balance']:.1e}, penetration "
+             f"{s['max_penetration_over_R_c']:.1e} R_c"]
+    print("\n".join(lines))

@@ -5,7 +5,7 @@ out-of-plane eigenvalue of the meander stability model (:mod:`solver.rod.scenes.
 crosses :math:`\mathrm{Re}\,\lambda = 0`, then locates :math:`V_c` by Brent's method;
 :func:`compute_onset` does this for one thread with the scan expressed in units of the
 coiling speed; :func:`time_check` confirms it independently by backward-Euler runs of the
-nonlinear quasi-static dynamics (:class:`solver.rod.scenes.belt.QuasiStaticStepper`) just below
+nonlinear quasi-static dynamics (:class:`solver.rod.scenes.meander_run.QuasiStaticStepper`) just below
 and above :math:`V_c`, comparing the fitted growth rate (:func:`fit_rate`) with the
 eigenvalue's backward-Euler image (:func:`backward_euler_image`).
 """
@@ -126,7 +126,7 @@ def time_check(stab: MeanderStability, V_c: float, Omega_c: float, margin: float
     with the backward-Euler images of the out-of-plane eigenvalues (the nearest is reported):
     growth below V_c and decay above confirm the onset independently of the eigen-solver.
     """
-    from solver.rod.scenes.belt import QuasiStaticStepper
+    from solver.rod.scenes.meander_run import QuasiStaticStepper
 
     dt = 2 * np.pi / (Omega_c * steps_per_period)
     steps = int(periods * steps_per_period)

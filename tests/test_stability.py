@@ -93,6 +93,33 @@ def test_slepc_matches_dense_qz_on_the_meander_pencil():
     assert dense.real.max() <= ep.values[0].real + 1e-8
 
 
+def test_no_spurious_unstable_eigenvalue_and_short_backward_euler_steps_are_stable():
+    """The whole finite spectrum (dense QZ) at 0.97 V_c: the growing meander pair only; backward Euler with short steps.
+
+    With the vertical no slip as the contact row (instead of the tangency, see
+    solver/rod/quasistatic.py) the in-plane family had one spurious real eigenvalue growing
+    with the mesh (+80 here, 12 P3 cells, H = 1, a0 = U0 = 0.05), which shift-and-invert
+    about 0 does not see and backward-Euler steps shorter than 2/lambda amplify (dt = 0.008:
+    2.8 per step; Newton failed). Measured now: in-plane at most -0.2627, out-of-plane the
+    pair 0.1632 +- 1.3999i.
+    """
+    st = MeanderStability(Thread(H=1.0, a0=0.05, U0=0.05), Discretisation(n_cells=12, degree=3), nev=12)
+    st.steady_solve(0.1283)
+    A, B = st.pencil()
+    lam = {}
+    for fam in ("in", "out"):
+        As, Bs = sub_pencil(A, B, st.rows[fam])
+        lam[fam] = dense_spectrum(As, Bs)
+    assert lam["in"].real.max() < -0.2, lam["in"][:3]
+    assert 0.1 < lam["out"][0].real < 0.25 and lam["out"][2].real < -0.5, lam["out"][:3]
+    ts = QuasiStaticStepper(st, 0.008)
+    ts.perturb(1e-6)
+    ts.run(40)
+    q = st.bvp.values()[:, st.bvp.index["q"]]
+    assert np.max(np.abs(q)) < 1e-8, np.max(np.abs(q))
+    st.bvp.u.x.array[:] = ts.steady
+
+
 def test_symmetry_split_and_out_of_plane_onset_mode(stab40):
     """The pencil is block diagonal in the two families; the onset-type mode is purely out of plane."""
     assert stab40.coupling() == 0.0

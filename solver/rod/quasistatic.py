@@ -25,11 +25,22 @@ constitutive laws are those of the steady problem with :math:`U\to W` and :math:
 **Unknowns and conditions.** The 16 fields of :mod:`solver.rod.scenes.dragged` with :math:`U`
 read as :math:`W`, the free length :math:`L(t)` and :math:`q`: 18. Nozzle (11, strong):
 :math:`x = (0,0,H)`, :math:`d = -e_z`, :math:`W = U_0`, :math:`\omega = 0`, :math:`q = 0`.
-Belt (7): :math:`z(L) = 0`, no slip :math:`u(L) = W d + x_t = V e_x`, glued
-:math:`\omega(L) = 0`. The steady state is the one of :mod:`solver.rod.scenes.dragged` (with
-:math:`q = 0`). The tangency of the thread to the belt is not imposed: it follows from
-:math:`u_z(L) = 0` and :math:`z(L(t), t) = 0` (linearised:
-:math:`\lambda\,\delta z + V\delta d_z = 0` with :math:`\delta z = 0`).
+Belt (7): :math:`z(L) = 0`, the horizontal no slip :math:`u_{x,y}(L) = (W d + x_t)_{x,y} = (V, 0)`,
+the tangency :math:`d_z(L) = 0`, glued :math:`\omega(L) = 0`. The steady state is the one of
+:mod:`solver.rod.scenes.dragged` (with :math:`q = 0`).
+
+**Tangency, not the vertical no slip.** With :math:`z(L(t), t) = 0` imposed, the vertical
+no slip is :math:`u_z(L) = (W(L) - \dot L)\,d_z(L) = 0`: the time derivative of the
+contact constraint. While material is laid (:math:`W(L) > \dot L`) it is the tangency, the
+row used. The vertical no slip itself (the row of :func:`solver.rod.conditions.belt`, still
+used by the steady scene) gives the pencil one spurious finite eigenvalue, real and
+positive, that grows with the mesh (+40, +80, +128, +242 on 8, 12, 16, 24 P3 cells at
+H = 1, a0 = U0 = 0.05, V = 0.128, in-plane family; both mass forms): the discrete
+image of an infinite eigenvalue with the wrong sign. Shift-and-invert about 0 never saw
+it, but a backward-Euler step shorter than 2/lambda amplified it (16 cells, dt = 0.004:
+the flux deviation grew from 1e-11 to 8e-4 in 35 steps and Newton failed). With the
+tangency the finite spectrum is that of the other rows (the out-of-plane family and the
+meander onset are unchanged).
 
 **Moving domain.** On :math:`\sigma = s/L(t)` the time derivative at fixed :math:`s` is
 :math:`f_t|_s = f_t|_\sigma - \sigma (L_t/L) f_\sigma`. Writing the collocation residual as
@@ -133,6 +144,9 @@ class QuasiStaticRod:
             rhs["A"] = -(L * rod.at_fixed_s("A") / c.U0 + Ah * rhs["U"]) / Uh
             dirichlet = {**conditions.nozzle(c), "A": 1.0}
         contact = conditions.belt(R, c, c.V)
+        vertical_no_slip = contact["N2"]
+        # the tangency d_z(L) = 0 on the vertical no slip's carrier (module docstring)
+        contact["N2"] = R.d[2]
         if laid:
             ut, i = rod.ut, b.index
             laying = U - ut[i["L"]]                      # W(L) - dL/dt
@@ -141,7 +155,7 @@ class QuasiStaticRod:
             contact["Vl"] = ut[i["Vl"]] - R.A * laying / R.Q
             contact["Ll"] = ut[i["Ll"]] - laying
             contact["L"] = (1.0 - c.stuck) * contact["L"] + c.stuck * laying / c.U0
-            contact["N2"] = (1.0 - c.stuck) * R.d[2] + c.stuck * contact["N2"]
+            contact["N2"] = (1.0 - c.stuck) * R.d[2] + c.stuck * vertical_no_slip
         rod.assemble(rhs, dirichlet, contact, petsc_options)
         self.F = rod.F
         self.bvp, self.c, self.ut, self.solver = b, c, rod.ut, rod.solver

@@ -23,8 +23,9 @@ omega_c = 1.443109):
   lateral half-range 2.2 R_c sqrt(1 - V/V_c) (a supercritical Hopf bifurcation; measured
   at 0.9, 0.95, 0.97, 0.99, 0.995 V_c, bench/bench_belt_onset.py).
 
-The contact series of a run is ``sim.contact`` in the belt scene of this branch and
-``sim.recorder.contact`` in the rewritten scene; :func:`_contact` takes either.
+A motion still growing is not called straight, however small it is yet (the straight
+test compares the contact's lateral range over the last coiling period with the one
+before).
 """
 from __future__ import annotations
 
@@ -55,10 +56,8 @@ def onset24():
 
 
 def _contact(sim) -> dict:
-    """The contact series as arrays: ``sim.recorder.contact`` (rewritten scene) or ``sim.contact``."""
-    rec = getattr(sim, "recorder", None)
-    c = rec.contact if rec is not None else sim.contact
-    return {k: np.asarray(v) for k, v in c.items()}
+    """The contact series as arrays."""
+    return {k: np.asarray(v) for k, v in sim.recorder.contact.items()}
 
 
 def _leading(stab, V) -> complex:
@@ -142,9 +141,6 @@ def test_below_the_onset_the_thread_saturates_into_meanders_at_omega_c(onset24):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the scene calls a run straight from the contact's lateral range alone "
-                                       "(below straight_tol) even while it grows; to be fixed in the rewritten "
-                                       "belt scene (then remove this marker)")
 def test_a_gentle_kick_below_the_onset_is_not_called_straight(onset24):
     """0.97 V_c, a 1e-5 R_c kick: the contact moves 1.6e-5 R_c at 3 T_c, growing by 1.9 per period: not straight."""
     ref, _, V_c, _ = onset24

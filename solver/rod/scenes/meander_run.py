@@ -153,7 +153,7 @@ def simulate(stab: MeanderStability, V: float, t_end: float, dt: float, amplitud
 
     record()
     prev, h_prev = None, None
-    while t < t_end - 1e-12:
+    while t < t_end - 1e-9 * dt:
         h = min(h, t_end - t)
         ts.dt.value = h
         now = b.u.x.array.copy()

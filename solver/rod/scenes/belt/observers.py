@@ -290,9 +290,14 @@ class PatternDetector:
             k = bisect.bisect_left(c["t"], t - self.T_c)
             xs, ys = c["x"][k:], c["y"][k:]
             lat = max(max(xs) - min(xs), max(ys) - min(ys)) / self.R_c
+            # the period before: a motion that is still growing (a small kick below the onset
+            # of meandering) is not the straight thread, however small it is yet
+            k2 = bisect.bisect_left(c["t"], t - 2 * self.T_c)
+            xp, yp = c["x"][k2:k + 1], c["y"][k2:k + 1]
+            lat_prev = max(max(xp) - min(xp), max(yp) - min(yp)) / self.R_c
             # crossings of an orbit far smaller than the tolerance are noise around the line
             live = [x for x in self.crossings if x[0] > t - 2 * self.T_c and x[3] > 10 * opt.straight_tol * self.R_c]
-            if len(xs) >= 10 and lat < opt.straight_tol and not live:
+            if len(xs) >= 10 and lat < opt.straight_tol and lat <= lat_prev and not live:
                 self.period = np.nan
                 self.return_distance = lat
                 return "straight", f"the contact stopped moving (lateral range {lat:.1e} R_c over a coiling period)"

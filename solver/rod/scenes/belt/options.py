@@ -3,8 +3,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-#: Pattern names shared with the geometrical model (its classifier is reused on the orbit).
-BELT_PATTERNS = ("translated_coiling", "alternating_loops", "W_pattern", "meanders", "straight", "steady_coiling")
+#: Pattern names shared with the geometrical model (its classifier is reused on the orbit): the
+#: seed's four, straight, steady coiling (V = 0), and the asymmetric loops and meanders of the
+#: branches born at symmetry breaking; anything else (a resonant orbit) is "other".
+BELT_PATTERNS = ("translated_coiling", "alternating_loops", "W_pattern", "meanders", "straight", "steady_coiling",
+                 "asymmetric_alternating_loops", "asymmetric_meanders")
 
 #: Contact events (see :mod:`solver.rod.scenes.belt.contact`): a point of the hanging thread
 #: ahead of the contact reached the belt (``touchdown``: the arch behind it is laid and the
@@ -42,6 +45,11 @@ class BeltOptions:
         tangent_tol: the largest | |d| - 1 | accepted (the discretisation keeps it at its
             error level, about 1e-3 at 40 P3 cells where the thread bends most; more is an
             unphysical state).
+        max_step: the longest time step, in coiling periods (the error estimate sees only the
+            shape: a nearly steady thread would otherwise step over a touchdown or a whole
+            period; a growth rate measured on a motion far below the tolerance is the BDF
+            image of the true one at this step, 9 % off at 0.1 and tol 1e-5, see
+            tests/test_belt_onset.py).
         snapshots_per_period: hanging-thread snapshots per coiling period (thread.xdmf).
         max_steps: cap on the number of steps.
         max_retries: consecutive failed or rejected steps before the run stops as failed.
@@ -58,6 +66,7 @@ class BeltOptions:
     heel_tol: float = 1e-5
     penetration_tol: float = 1e-3
     tangent_tol: float = 1e-2
+    max_step: float = 0.1
     snapshots_per_period: int = 20
     max_steps: int = 10**7
     max_retries: int = 6

@@ -117,10 +117,8 @@ class BeltSimulation:
             scales[f"d{k}"] = 1.0
         scales.update(A=thread.U0 / self.U_c, L=self.R_c, Vl=self.T_c, Ll=self.R_c)
         atol = np.tile([opt.tol * s if s < 1e9 else 1e10 for s in (scales[nm] for nm in b.names)], b.ndofs // b.n)
-        # steps of at most T_c/10: the error estimate sees only the shape, and a nearly steady
-        # thread would otherwise step over a touchdown or a whole coiling period
         self.integ = TSIntegrator(self.qs.F, b.u, self.rod.ut, b.bcs, rtol=opt.tol, atol=atol, order=opt.order,
-                                  dt0=1e-3 * self.T_c, newton_atol=1e-3 * opt.tol, dt_max=0.1 * self.T_c,
+                                  dt0=1e-3 * self.T_c, newton_atol=1e-3 * opt.tol, dt_max=opt.max_step * self.T_c,
                                   petsc_options=petsc_options, at_time=self._at_time)
         order = np.argsort(b.V.tabulate_dof_coordinates()[:, 0], kind="stable")
         last = int(order[-1])

@@ -74,10 +74,14 @@ def plate(R, c, blend) -> dict:
     return {**no_slip(R, c), **blended_rotation(R, blend), **touchdown(R), **phase(R)}
 
 
-def belt(R, c, V) -> dict:
-    """All contact rows of the thread glued on a belt moving at ``V e_x`` (lab frame)."""
+def belt(R, c, V, Vy=0.0) -> dict:
+    """All contact rows of the thread glued on a belt moving at ``V e_x + Vy e_y`` (lab frame).
+
+    A belt moves along e_x (Vy = 0); a substrate under a nozzle that follows a tool path moves
+    in any direction of the plane (both Constants).
+    """
     import ufl
-    return {**no_slip(R, c, V * ufl.as_vector([1.0, 0.0, 0.0])), **no_rotation(R), **touchdown(R)}
+    return {**no_slip(R, c, ufl.as_vector([V, Vy, 0.0])), **no_rotation(R), **touchdown(R)}
 
 
 def check_plate_contact(name: str) -> str:

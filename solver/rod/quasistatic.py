@@ -125,7 +125,7 @@ class QuasiStaticRod:
         if mass not in MASS_FORMS:
             raise ValueError(f"mass must be one of {', '.join(MASS_FORMS)}, got {mass!r}")
         names = (STATE if mass == "flux" else AREA_STATE) + (LAID if laid else [])
-        consts = {"V": float(V), "stuck": 0.0, "h": 0.0, "dz": 0.0}
+        consts = {"V": float(V), "Vy": 0.0, "stuck": 0.0, "h": 0.0, "dz": 0.0}
         rod = self.rod = RodProblem(thread, disc, names, "lab", extra_constants=consts,
                                     time_dependent=True, flux="q" if mass == "flux" else None,
                                     area="A" if mass == "area" else None)
@@ -145,7 +145,7 @@ class QuasiStaticRod:
             # (A_hat U_hat)' = -L A_hat_t / U0, with U_hat' from the axial law (rhs["U"])
             rhs["A"] = -(L * rod.at_fixed_s("A") / c.U0 + Ah * rhs["U"]) / Uh
             dirichlet = {**conditions.nozzle(c), "A": 1.0}
-        contact = conditions.belt(R, c, c.V)
+        contact = conditions.belt(R, c, c.V, c.Vy)
         # the tangency d_z(L) = 0 on the vertical no slip's carrier (module docstring)
         contact["N2"] = R.d[2]
         if laid:
@@ -165,6 +165,11 @@ class QuasiStaticRod:
     def set_V(self, V: float) -> None:
         """Change the belt speed (no recompilation)."""
         self.c.V.value = float(V)
+
+    def set_velocity(self, vx: float, vy: float) -> None:
+        """The substrate's velocity (vx, vy, 0) in the plane (a belt: (V, 0); a tool path: any)."""
+        self.c.V.value = float(vx)
+        self.c.Vy.value = float(vy)
 
     def set_thread(self, thread: Thread) -> None:
         """New H, a0, U0, gamma (no recompilation)."""

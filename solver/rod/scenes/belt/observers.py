@@ -68,8 +68,9 @@ class Recorder:
             c[k].append(cs[k])
         tr = self.trace
         tr["t_laid"].append(sim.t)
-        tr["x"].append(cs["x"] - sim.belt.position(sim.t))
-        tr["y"].append(cs["y"])
+        X, Y = sim.belt.displacement(sim.t)
+        tr["x"].append(cs["x"] - X)
+        tr["y"].append(cs["y"] - Y)
         tr["a"].append(float(np.sqrt(sim.geom.area(vals)[-1] / np.pi)))
         tr["event"].append(0.0)
         if checks:
@@ -96,11 +97,11 @@ class Recorder:
             return
         i = sim.i
         a = np.sqrt(sim.geom.area(piece) / np.pi)
-        xb = sim.belt.position(ev.t)
+        X, Y = sim.belt.displacement(ev.t)
         for k in range(1, len(piece)):
             self.trace["t_laid"].append(ev.t)
-            self.trace["x"].append(float(piece[k, i["x0"]] - xb))
-            self.trace["y"].append(float(piece[k, i["x1"]]))
+            self.trace["x"].append(float(piece[k, i["x0"]] - X))
+            self.trace["y"].append(float(piece[k, i["x1"]] - Y))
             self.trace["a"].append(float(a[k]))
             self.trace["event"].append(1.0)
         if ev.laid_volume > 0:

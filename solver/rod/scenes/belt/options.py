@@ -53,6 +53,9 @@ class BeltOptions:
         snapshots_per_period: hanging-thread snapshots per coiling period (thread.xdmf).
         max_steps: cap on the number of steps.
         max_retries: consecutive failed or rejected steps before the run stops as failed.
+        detect: stop once the pattern is measured (a belt); without, the run goes to its time
+            limit and the records are analysed afterwards (a tool path: the substrate's
+            velocity changes, the belt's Poincare section does not apply).
     """
 
     tol: float = 1e-5
@@ -70,6 +73,7 @@ class BeltOptions:
     snapshots_per_period: int = 20
     max_steps: int = 10**7
     max_retries: int = 6
+    detect: bool = True
 
 
 @dataclass

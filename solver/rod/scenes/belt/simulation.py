@@ -42,7 +42,12 @@ log = logging.getLogger(__name__)
 
 
 class BeltSpeed:
-    """The belt's speed in time: a C2 smoothstep from V0 to V over ``tau`` from ``t_start``, then V."""
+    """The belt's speed in time: a C2 smoothstep from V0 to V over ``tau`` from ``t_start``, then V.
+
+    The scene asks its substrate (``BeltSimulation.belt``) for ``velocity(t)`` and
+    ``displacement(t)`` in the plane and ``ramp_end``: another object with these (a tool
+    path's motion) can take the belt's place.
+    """
 
     def __init__(self, V: float):
         self.V = float(V)
@@ -71,6 +76,14 @@ class BeltSpeed:
         x = min(max(0.0, (t - self.t_start) / self.tau), 1.0)
         F = x**4 * (2.5 - 3.0 * x + x**2)               # the integral of the smoothstep, F(1) = 1/2
         return self.V0 * (t - self.t0) + (self.V - self.V0) * (self.tau * F + max(0.0, t - self.t_start - self.tau))
+
+    def velocity(self, t: float) -> tuple[float, float]:
+        """The substrate's velocity in the plane: (speed, 0)."""
+        return self.speed(t), 0.0
+
+    def displacement(self, t: float) -> tuple[float, float]:
+        """How far the substrate has moved since t0: (position, 0)."""
+        return self.position(t), 0.0
 
     def state(self) -> np.ndarray:
         """For a checkpoint."""
@@ -129,7 +142,7 @@ class BeltSimulation:
         self._init = None
 
     def _at_time(self, t: float) -> None:
-        self.qs.set_V(self.belt.speed(t))
+        self.qs.set_velocity(*self.belt.velocity(t))
 
     # -- state access ------------------------------------------------------------------------------
     def nodal(self, y=None) -> np.ndarray:
@@ -337,6 +350,9 @@ class BeltSimulation:
         while True:
             if self.t >= t_max - 1e-12 * self.T_c:
                 det = self.detector
+                if not opt.detect:
+                    pattern, status, reason = "recorded", "ok", f"recorded to t = {t_max:.4g}"
+                    break
                 if det.periodic_at is not None:
                     det.measured_periods(self.t)
                     pattern, status = "periodic", "ok"
@@ -379,7 +395,13 @@ class BeltSimulation:
                 self._restart(t_prev, self.nodal(y_prev), consistent=None)
                 g_prev = contact.indicators(self.nodal(), None)
                 continue
-            if fired:
+            if not fired and g_new["touch"] < 0.0:
+                # touching already at the start of the step (g_prev < 0: cannot be located):
+                # cut now
+                self._act("touch", self.t, vals)
+                vals, rates, jump = self.nodal(), None, True
+                g_new = contact.indicators(vals, None)
+            elif fired:
                 self._events(fired, t_prev, g_prev, g_new)
                 vals, rates, jump = self.nodal(), None, True
                 g_new = contact.indicators(vals, None)
@@ -406,7 +428,7 @@ class BeltSimulation:
             if checkpoint is not None and self.t >= next_ck:
                 checkpoint(self.checkpoint())
                 next_ck = self.t + checkpoint_every
-            done = self.detector.done(self)
+            done = self.detector.done(self) if opt.detect else None
             if done:
                 pattern, reason = done
                 status = "ok"
@@ -418,45 +440,58 @@ class BeltSimulation:
         self.detector.step(self, cs, jump=jump)
 
     def _events(self, fired, t0: float, g0: dict, g1: dict) -> None:
-        """Locate the earliest of the fired events in (t0, t] and act; then any that the new state fires at once."""
+        """Locate the earliest of the fired events in (t0, t] and act on it."""
         t1 = self.t
         tol = self.opt.event_tol * max(t1 - t0, 1e-300)
         when = {key: self._locate(key, t0, t1, g0[key], g1[key], tol) for key in fired}
         key = min(when, key=when.get)
         t_star = when[key]
-        vals = self.nodal(self.integ.interpolate(t_star))
-        cut = False
-        for _ in range(20):
-            vals, ev, piece = self.contact.apply(key, t_star, vals)
-            cut = cut or ev.kind in ("touchdown", "roll")
-            log.debug("t=%.6g %s (%s): L %.6g -> %.6g, laid %.3g R_c, press %.2g R_c, mode %s", t_star, ev.kind, key,
-                      ev.L_before, ev.s, ev.laid_length / self.R_c, ev.press / self.R_c, self.contact.mode)
-            self.events.append(ev)
-            self.recorder.event(self, ev, piece)
-            g = self.contact.indicators(vals, None)
-            if g["touch"] >= 0.0:
-                break
-            key = "touch"          # the new state touches already: cut again at once
-        if ev.kind == "unstick":
-            # the laying mode's discrete hidden constraint holds only to the discretisation
-            # error at the switch: when no short backward-Euler step reconciles them, the
-            # contact stays stuck and the roll zone is laid instead (the contact advances by
-            # one cell, as a discrete rod's would by a node)
-            if self._restart(t_star, vals, consistent="unstick", fallback=False):
+        self._act(key, t_star, self.nodal(self.integ.interpolate(t_star)))
+
+    def _act(self, key: str, t: float, vals: np.ndarray) -> None:
+        """Act on the event ``key`` at t, restart consistently; then on whatever the new state fires at once.
+
+        A cut's new state may touch again (another minimum at the belt), and the consistent
+        start (a short backward-Euler step) may end touching: both are cut at once, so that the
+        touchdown event function is never negative at the start of a step.
+        """
+        for _ in range(10):
+            cut = False
+            for _ in range(20):
+                vals, ev, piece = self.contact.apply(key, t, vals)
+                cut = cut or ev.kind in ("touchdown", "roll")
+                log.debug("t=%.6g %s (%s): L %.6g -> %.6g, laid %.3g R_c, press %.2g R_c, mode %s", t, ev.kind, key,
+                          ev.L_before, ev.s, ev.laid_length / self.R_c, ev.press / self.R_c, self.contact.mode)
+                self.events.append(ev)
+                self.recorder.event(self, ev, piece)
+                if self.contact.indicators(vals, None)["touch"] >= 0.0:
+                    break
+                key = "touch"          # the new state touches already: cut again at once
+            if ev.kind == "unstick":
+                # the laying mode's discrete hidden constraint holds only to the discretisation
+                # error at the switch: when no short backward-Euler step reconciles them, the
+                # contact stays stuck and the roll zone is laid instead (the contact advances by
+                # one cell, as a discrete rod's would by a node)
+                if self._restart(t, vals, consistent="unstick", fallback=False):
+                    if self.contact.indicators(self.nodal(), None)["touch"] >= 0.0:
+                        return
+                    key, t, vals = "touch", self.t, self.nodal()
+                    continue
+                self.events.pop()
+                self.contact.set_mode("stuck")
+                s_roll = self.contact.roll_sigma()
+                slope = min(float(self.geom.P(vals[:, [self.i["d2"]]], [s_roll])[0, 0]), 0.0)
+                vals, ev, piece = self.contact.cut(t, vals, s_roll, "roll", slope)
+                log.debug("t=%.6g the contact cannot start laying: roll instead, L %.6g -> %.6g", t, ev.L_before, ev.s)
+                self.events.append(ev)
+                self.recorder.event(self, ev, piece)
+                cut = True
+            # a cut needs the algebraic unknowns made consistent with the new contact; a stick
+            # leaves the state consistent
+            self._restart(t, vals, consistent="cut" if cut else None)
+            if self.contact.indicators(self.nodal(), None)["touch"] >= 0.0:
                 return
-            self.events.pop()
-            self.contact.set_mode("stuck")
-            s_roll = self.contact.roll_sigma()
-            slope = min(float(self.geom.P(vals[:, [self.i["d2"]]], [s_roll])[0, 0]), 0.0)
-            vals, ev, piece = self.contact.cut(t_star, vals, s_roll, "roll", slope)
-            log.debug("t=%.6g the contact cannot start laying: roll instead, L %.6g -> %.6g", t_star, ev.L_before,
-                      ev.s)
-            self.events.append(ev)
-            self.recorder.event(self, ev, piece)
-            cut = True
-        # a cut needs the algebraic unknowns made consistent with the new contact; a stick
-        # leaves the state consistent
-        self._restart(t_star, vals, consistent="cut" if cut else None)
+            key, t, vals = "touch", self.t, self.nodal()
 
     def _locate(self, key: str, a: float, b: float, fa: float, fb: float, tol: float) -> float:
         """The zero of one event function in (a, b] (Illinois on the dense output); the time just after it."""

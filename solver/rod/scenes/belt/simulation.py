@@ -33,61 +33,15 @@ import time
 import numpy as np
 
 from solver.errors import SolveError
+from solver.rod.scenes.belt import starts
 from solver.rod.scenes.belt.contact import GluedContact
 from solver.rod.scenes.belt.geometry import ThreadGeometry
 from solver.rod.scenes.belt.observers import PatternDetector, Recorder
 from solver.rod.scenes.belt.options import BELT_PATTERNS, BeltEvent, BeltOptions, BeltRun
+from solver.rod.scenes.belt.restarts import ConsistentRestart
+from solver.rod.scenes.belt.substrate import BeltSpeed
 
 log = logging.getLogger(__name__)
-
-
-class BeltSpeed:
-    """The belt's speed in time: a C2 smoothstep from V0 to V over ``tau`` from ``t_start``, then V.
-
-    The scene asks its substrate (``BeltSimulation.belt``) for ``velocity(t)`` and
-    ``displacement(t)`` in the plane and ``ramp_end``: another object with these (a tool
-    path's motion) can take the belt's place.
-    """
-
-    def __init__(self, V: float):
-        self.V = float(V)
-        self.set_ramp(0.0, 0.0, self.V, 0.0)
-
-    def set_ramp(self, t_start: float, tau: float, V0: float, t0: float) -> None:
-        """Ramp from V0 at t_start over tau; positions counted from t0."""
-        self.t_start, self.tau, self.V0, self.t0 = float(t_start), float(tau), float(V0), float(t0)
-
-    @property
-    def ramp_end(self) -> float:
-        """When the belt reaches its speed."""
-        return self.t_start + self.tau
-
-    def speed(self, t: float) -> float:
-        """The belt speed at t."""
-        if self.tau <= 0.0 or t >= self.t_start + self.tau:
-            return self.V
-        x = max(0.0, (t - self.t_start) / self.tau)
-        return self.V0 + (self.V - self.V0) * x**3 * (10.0 - 15.0 * x + 6.0 * x**2)
-
-    def position(self, t: float) -> float:
-        """How far the belt has moved since t0 (the integral of its speed)."""
-        if self.tau <= 0.0:
-            return self.V * (t - self.t0)
-        x = min(max(0.0, (t - self.t_start) / self.tau), 1.0)
-        F = x**4 * (2.5 - 3.0 * x + x**2)               # the integral of the smoothstep, F(1) = 1/2
-        return self.V0 * (t - self.t0) + (self.V - self.V0) * (self.tau * F + max(0.0, t - self.t_start - self.tau))
-
-    def velocity(self, t: float) -> tuple[float, float]:
-        """The substrate's velocity in the plane: (speed, 0)."""
-        return self.speed(t), 0.0
-
-    def displacement(self, t: float) -> tuple[float, float]:
-        """How far the substrate has moved since t0: (position, 0)."""
-        return self.position(t), 0.0
-
-    def state(self) -> np.ndarray:
-        """For a checkpoint."""
-        return np.array([self.t_start, self.tau, self.V0, self.t0, self.V])
 
 
 class BeltSimulation:
@@ -139,7 +93,7 @@ class BeltSimulation:
         self.contact_dof = {nm: last * b.n + j for nm, j in b.index.items()}
         self.t = self.t0 = 0.0
         self.retries = 0
-        self._init = None
+        self.restarter = ConsistentRestart(self)
 
     def _at_time(self, t: float) -> None:
         self.qs.set_velocity(*self.belt.velocity(t))
@@ -158,156 +112,17 @@ class BeltSimulation:
         """The contact mode."""
         return self.contact.mode
 
-    # -- starts --------------------------------------------------------------------------------------
-    def _load(self, table16L: np.ndarray, sigma: np.ndarray, perturbation: float) -> None:
-        """Load (x, d, U, N, M, w, L) nodal columns (section of the flux Q, nothing laid); perturb; restart."""
-        b = self.bvp
-        m = len(sigma)
-        tab = np.column_stack([table16L, 1.0 / table16L[:, self.i["U"]], np.zeros((m, 2))])   # A_hat, Vl, Ll
-        b.set_values(sigma, tab)
-        vals = self.nodal()
-        if perturbation:
-            self._perturb(vals, perturbation)
-        self.t = self.t0 = 0.0
-        self._new_records(vals)
-        self.contact.h = 0.0
-        self.contact.set_mode("laying")
-        self._restart(0.0, vals, consistent=None)
-
-    def _new_records(self, vals) -> None:
-        self.recorder.reset(self.t0)
-        self.detector.reset(self.t0)
-        self.events = []
-        self.retries = 0
-        self.recorder.start(self, vals)
-
-    def start_coiling(self, coil_problem, perturbation: float = 1e-3, ramp: float = 2.0) -> None:
-        """Start from the steady coil (its lab-frame shape and rates at t = 0), perturbed.
-
-        The belt is started from rest over ``ramp`` coiling periods (a smooth C2 ramp): the
-        glued contact forbids a jump of the belt speed.
-        """
-        self.belt.set_ramp(0.0, ramp * self.T_c, 0.0, 0.0)
-        vals = coil_problem.bvp.values()
-        names = coil_problem.bvp.names
-        cols = [vals[:, names.index(nm)] for nm in self.bvp.names[:16]] + [vals[:, names.index("L")]]
-        self._load(np.column_stack(cols), coil_problem.bvp.sigma, perturbation)
-
-    def start_dragged(self, dragged, perturbation: float = 1e-3) -> None:
-        """Start from the steady dragged thread at this belt speed, perturbed out of plane."""
-        self.belt.set_ramp(0.0, 0.0, self.V, 0.0)
-        self._load(dragged.bvp.values(), dragged.bvp.sigma, perturbation)
-
-    def _perturb(self, vals: np.ndarray, amplitude: float) -> None:
-        r"""A smooth generic perturbation of the shape that keeps the contact consistent.
-
-        The tangent is turned about the vertical by the angle :math:`\epsilon\sigma^2`,
-        :math:`\delta d = \epsilon\sigma^2\, e_z\times d` (unit to first order), and the
-        centreline integrated from it, so that :math:`x' = Ld` still holds. Heights and
-        vertical slopes do not change: the contact stays on the belt, tangent to it, with
-        the vertical curvature it had; only the contact's horizontal position moves, by
-        about ``amplitude`` :math:`R_c`.
-        """
-        i, geom = self.i, self.geom
-        L = vals[0, i["L"]]
-        d = vals[:, geom.d_cols]
-        turn = np.cross(np.array([0.0, 0.0, 1.0])[None, :], d)
-        eps = 3.0 * amplitude * self.R_c / L
-        dd = eps * (self.bvp.sigma**2)[:, None] * turn
-        vals[:, geom.d_cols] += dd
-        vals[:, geom.x_cols] += L * geom.P.collocation_integral(dd)
-
-    def start_state(self, ck, ramp: float = 1.0, perturbation: float = 0.0) -> None:
-        """Start a new run (new records) from the final state of another run, e.g. at another V.
-
-        The belt speed goes from that run's V to this one's over ``ramp`` coiling periods.
-        The state keeps its contact mode; with ``perturbation`` (in R_c) a laying contact is
-        kicked as a fresh start is, so that a state left on an unstable steady thread does not
-        stay there forever.
-        """
-        y = np.asarray(ck["y"])
-        if y.size != self.bvp.ndofs:
-            raise ValueError(f"the state has {y.size} unknowns, this mesh {self.bvp.ndofs}: another mesh")
-        t = float(ck["t"])
-        V_prev = float(np.asarray(ck["belt"])[4])
-        self.t = self.t0 = t
-        self.belt.set_ramp(t, ramp * self.T_c if abs(V_prev - self.V) > 0 else 0.0, V_prev, t)
-        self.contact.restore(ck)
-        vals = self.nodal(y)
-        if perturbation and self.contact.mode == "laying":
-            self._perturb(vals, perturbation)
-        self._new_records(vals)
-        self._restart(t, vals, dt=max(1e-3 * self.T_c, min(float(ck["dt"]), 0.01 * self.T_c)), consistent=None)
-
-    # -- restarts ----------------------------------------------------------------------------------
-    def _init_solver(self):
-        """The damped Newton solve of a backward-Euler step F(y, (y - y0)/h) = 0 (compiled once)."""
-        if self._init is None:
-            import ufl
-            from dolfinx import fem
-
-            from solver.numerics.snes import SNESSolver
-            b = self.bvp
-            u_old = fem.Function(b.V)
-            h = b.constant(1e-4)
-            F = ufl.replace(self.qs.F, {self.rod.ut: (b.u - u_old) / h})
-            J = ufl.derivative(F, b.u, ufl.TrialFunction(b.V))
-            s = SNESSolver(fem.form(F), fem.form(J), b.u, b.bcs,
-                           {"snes_linesearch_type": "bt", "snes_max_it": 15}, None)
-            self._init = (u_old, h, s)
-        return self._init
-
-    #: the backward-Euler steps (in T_c) tried, in order, to start consistently after a change
-    #: of the state (a cut: the algebraic unknowns jump) or of the rows (an unstick: the
-    #: discrete laying mode's hidden constraint holds only to the discretisation error at the
-    #: switch, and a step much shorter than 1e-3 T_c cannot absorb the difference)
-    CONSISTENT_STEPS = {"cut": (1e-4, 1e-3, 1e-2), "unstick": (1e-3, 3e-3), "retry": (1e-4, 1e-3, 1e-5)}
+    # -- starts, restarts, checkpoints (starts.py, restarts.py) -------------------------------------
+    start_coiling = starts.start_coiling
+    start_dragged = starts.start_dragged
+    start_state = starts.start_state
+    checkpoint = starts.checkpoint
+    start_checkpoint = starts.start_checkpoint
 
     def _restart(self, t: float, vals: np.ndarray, dt: float | None = None, consistent: str | None = "cut",
                  fallback: bool = True) -> bool:
-        """Continue from the nodal state ``vals`` at t (BDF restarts at order 1); False when no start is found.
-
-        With ``consistent`` (a key of :attr:`CONSISTENT_STEPS`), the algebraic unknowns are
-        first made consistent with the state's shape and contact by a damped Newton solve of
-        one backward-Euler step (the first of the listed lengths that converges to a physical
-        state); the run then continues from the end of that step. Without, TS starts from the
-        state itself. When no listed step works, TS starts from the state itself
-        (``fallback``) or nothing is changed and False is returned.
-        """
-        b = self.bvp
-        b.set_nodal(vals)
-        self.t = t
-        h_used = 0.0
-        if consistent:
-            u_old, h, s = self._init_solver()
-            y0 = b.u.x.array.copy()
-            for frac in self.CONSISTENT_STEPS[consistent]:
-                hh = frac * self.T_c
-                u_old.x.array[:] = y0
-                b.u.x.array[:] = y0
-                h.value = hh
-                self._at_time(t + hh)
-                info = s.solve(raise_on_failure=False)
-                why = self.unphysical(self.nodal()) if info.converged else ""
-                if info.converged and not why:
-                    h_used = hh
-                    break
-                log.debug("t=%.6g consistent start with h = %.2g T_c failed: %s, residual %.3g %s", t, frac,
-                          info.reason, info.residual, why)
-            else:
-                b.u.x.array[:] = y0
-                if not fallback:
-                    return False
-        self.t = t + h_used
-        self.integ.restart(self.t, b.u.x.array.copy(), dt or max(min(3.0 * h_used, 1e-2 * self.T_c), 1e-4 * self.T_c))
-        self._newton_scales()
-        return True
-
-    def _newton_scales(self) -> None:
-        """Newton's weights for the algebraic fields: their largest modulus in the current state."""
-        vals = self.nodal()
-        size = np.max(np.abs(vals), axis=0) + 1e-12
-        self.integ.newton_scales(np.tile(size, vals.shape[0]))
+        """Continue from ``vals`` at t (see :meth:`ConsistentRestart.restart`)."""
+        return self.restarter.restart(t, vals, dt, consistent, fallback)
 
     # -- checks ---------------------------------------------------------------------------------------
     def unphysical(self, vals: np.ndarray) -> str:
@@ -552,38 +367,3 @@ class BeltSimulation:
         """The contact series over the measured periods."""
         return self.detector.measured(self.recorder.contact, self.t)
 
-    # -- checkpoints ----------------------------------------------------------------------------------
-    def checkpoint(self) -> dict:
-        """Everything needed to continue the run (numpy arrays and scalars).
-
-        The TS history is not saved: a resumed run restarts BDF at order 1 from the state
-        (its steps differ from an uninterrupted run's by the integration tolerance).
-        """
-        ck = {"y": self.integ.y.getArray().copy(), "t": self.t, "t0": self.t0, "dt": self.integ.dt,
-              "V": self.V, "belt": self.belt.state(), "retries": float(self.retries),
-              "stats": np.array([self.integ.stats.steps, self.integ.stats.rejected]),
-              "events": np.array([e.row() for e in self.events]).reshape(-1, 8)}
-        ck.update(self.contact.state())
-        ck.update(self.recorder.state())
-        ck.update(self.detector.state())
-        return ck
-
-    def start_checkpoint(self, ck) -> None:
-        """Continue an interrupted run from :meth:`checkpoint` data (TS restarts at order 1)."""
-        if abs(float(ck["V"]) - self.V) > 1e-12 * max(1.0, abs(self.V)):
-            raise ValueError(f"the checkpoint is of a run at V = {float(ck['V'])}, not {self.V}")
-        self.t, self.t0 = float(ck["t"]), float(ck["t0"])
-        bs = np.asarray(ck["belt"])
-        self.belt.set_ramp(*bs[:4])
-        self.retries = int(float(ck["retries"]))
-        self.contact.restore(ck)
-        self.recorder.restore(ck)
-        self.detector.restore(ck)
-        self.events = [BeltEvent.from_row(r) for r in np.asarray(ck["events"]).reshape(-1, 8)]
-        y = np.asarray(ck["y"])
-        self._restart(self.t, self.nodal(y), dt=float(ck["dt"]), consistent=None)
-        self.integ.stats.steps, self.integ.stats.rejected = (int(v) for v in np.asarray(ck["stats"]))
-        # the last recorded contact point is the state itself: drop it (run() records it again)
-        for k in self.recorder.contact:
-            self.recorder.contact[k].pop()
-        self.detector._ycum.pop()

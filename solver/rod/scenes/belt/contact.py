@@ -126,6 +126,9 @@ class GluedContact:
             if self.armed["laying"] or lam < -self.arm:
                 # (unarmed and negative: a contact that cannot start laying; the loop sticks it)
                 g["laying"] = lam
+            # the heel flattening onto the belt: the laying speed diverges as the third derivative
+            # of the height at the contact goes to zero
+            g["rolling"] = self.opt.roll_speed - lam
         elif self.mode == "stuck":
             kz = self.geom.vertical_curvature(vals) * self.R_c
             if not self.armed["flat"] and kz > self.arm:
@@ -149,6 +152,8 @@ class GluedContact:
             return self.geom.lowest_minimum(vals, self.h)[0] / self.R_c
         if key == "heel":
             return self.heel(vals)
+        if key == "rolling":
+            return self.opt.roll_speed - float(vals[-1, self.i["U"]] * self.U0 - rates_end) / self.U_c
         if key == "flat":
             return self.geom.vertical_curvature(vals) * self.R_c
         return float(vals[-1, self.i["U"]] * self.U0 - rates_end) / self.U_c

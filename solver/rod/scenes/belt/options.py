@@ -40,6 +40,9 @@ class BeltOptions:
             ``heel_tol`` of the belt over it, lays the whole zone at once.
         heel_tol: the height (in R_c) of the thread at the upstream end of the roll zone,
             above the contact, below which the heel counts as lying flat on the belt.
+        roll_speed: the laying speed (in U_c) above which the heel counts as rolling onto the
+            belt (the glued contact's laying speed diverges as the third derivative of the
+            height there goes to zero): the roll zone is laid at once.
         penetration_tol: how far below the belt (in R_c) any point of the thread may be
             before the state counts as unphysical (an event missed: the step is rejected).
         tangent_tol: the largest | |d| - 1 | accepted (the discretisation keeps it at its
@@ -67,6 +70,7 @@ class BeltOptions:
     event_tol: float = 1e-10
     roll_cells: float = 1.0
     heel_tol: float = 1e-5
+    roll_speed: float = 5.0
     penetration_tol: float = 1e-3
     tangent_tol: float = 1e-2
     max_step: float = 0.1

@@ -315,7 +315,7 @@ class BeltSimulation:
         for _ in range(100):
             c = b - fb * (b - a) / (fb - fa)
             vals = self.nodal(self.integ.interpolate(c))
-            Lt = self.integ.rate(c)[dof] if key == "laying" else None
+            Lt = self.integ.rate(c)[dof] if key in ("laying", "rolling") else None
             fc = self.contact.indicator_at(key, vals, Lt)
             if fc >= 0.0:
                 a, fa = c, fc

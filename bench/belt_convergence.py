@@ -89,8 +89,9 @@ def main(argv=None) -> int:
         if all(r["status"] == "ok" and r["frequency_over_Omega_c"] for r in sel):
             for q in QUANTITIES:
                 e = estimate([r[q] for r in sel])
+                trend = "shrinking" if e["shrinking"] else "NOT shrinking"
                 print(f"  {q}: differences {[f'{x:.2e}' for x in e['differences']]}, ratio {e['ratio']}, "
-                      f"value {e['value']:.6g} +- {e['error']:.1e} ({'shrinking' if e['shrinking'] else 'NOT shrinking'})")
+                      f"value {e['value']:.6g} +- {e['error']:.1e} ({trend})")
     return 0
 
 

@@ -183,6 +183,8 @@ class TSIntegrator:
         self.y = petsc_vec(self.u).copy()
         self.ts.setSolution(self.y)
         self._last = (None, None)
+        #: accepted steps since the last restart (BDF's order builds up over the first ones)
+        self.steps_since_restart = 0
 
     # -- callbacks ---------------------------------------------------------------------------
     def _ifunction(self, ts, t, x, xdot, F):
@@ -296,6 +298,7 @@ class TSIntegrator:
         st = self.stats
         rej = self.ts.getStepRejections() - rej0
         st.steps += 1
+        self.steps_since_restart += 1
         st.rejected += rej
         st.newton_failures += self.ts.getSNESFailures() - fail0
         st.newton_iterations += self.ts.getSNESIterations() - its0
@@ -351,6 +354,7 @@ class TSIntegrator:
         self.ts.restartStep()
         self._force_refresh = True
         self.stats.restarts += 1
+        self.steps_since_restart = 0
 
     def residual_norm(self) -> float:
         """The norm of F(y, ydot) at the current state with the time derivative last used."""

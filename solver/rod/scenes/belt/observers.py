@@ -32,7 +32,8 @@ TRACE_KEYS = ("t_laid", "x", "y", "a", "event")
 class Recorder:
     """Records and checks of a belt run (see the module docstring)."""
 
-    _SCALARS = ("max_mass_error", "max_power_error", "max_penetration", "max_remap_error", "max_tangent_defect",
+    _SCALARS = ("max_mass_error", "max_power_error", "max_power_error_restart", "max_penetration", "max_remap_error",
+                "max_tangent_defect",
                 "max_press", "hanging0", "laid0", "t0", "_next_snapshot")
 
     def __init__(self, snapshots_per_period: int):
@@ -44,7 +45,7 @@ class Recorder:
         self.contact = {k: [] for k in CONTACT_KEYS}
         self.trace = {k: [] for k in TRACE_KEYS}
         self.snapshots: list = []
-        self.max_mass_error = self.max_power_error = self.max_penetration = 0.0
+        self.max_mass_error = self.max_power_error = self.max_power_error_restart = self.max_penetration = 0.0
         self.max_remap_error = self.max_tangent_defect = self.max_press = 0.0
         self.hanging0 = None
         self.laid0 = 0.0
@@ -80,7 +81,13 @@ class Recorder:
             if fed > 0:
                 self.max_mass_error = max(self.max_mass_error, abs(fed - (hang - self.hanging0) - laid) / fed)
             if rates is not None:
-                self.max_power_error = max(self.max_power_error, sim.rod.power_balance()["relative_error"])
+                # the first steps after a restart have the rates of BDF1 and BDF2 (first and second
+                # order from the restart's state): their identity is kept apart
+                err = sim.rod.power_balance()["relative_error"]
+                if sim.integ.steps_since_restart >= 3:
+                    self.max_power_error = max(self.max_power_error, err)
+                else:
+                    self.max_power_error_restart = max(self.max_power_error_restart, err)
             zlow, _ = sim.geom.lowest_point(vals)
             self.max_penetration = max(self.max_penetration, sim.contact.h - zlow)
             self.max_tangent_defect = max(self.max_tangent_defect, sim.geom.tangent_defect(vals))

@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cells", type=int, default=40)
     ap.add_argument("--tol", type=float, default=1e-5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--long-periods", type=float, default=80.0,
+                    help="a run not periodic within --periods is run again to this many (0: not)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "belt_grid.jsonl"))
     a = ap.parse_args(argv)
     Hs = [float(x) for x in a.H.split(",")]
@@ -108,8 +110,14 @@ def main(argv=None) -> int:
     done = []
     if out.is_file():
         done = [json.loads(line) for line in out.read_text().splitlines() if line.strip()]
-    have = {(r["H"], round(r["v"], 6), r["cells"], r["tol"]) for r in done}
-    items = [(H, v, a.periods, a.cells, a.tol) for H in Hs for v in vs if (H, v, a.cells, a.tol) not in have]
+    have = {(r["H"], round(r["v"], 6), r["cells"], r["tol"], r["periods_max"]) for r in done}
+    items = [(H, v, a.periods, a.cells, a.tol) for H in Hs for v in vs
+             if (H, v, a.cells, a.tol, a.periods) not in have]
+    # the runs not periodic within --periods, again to --long-periods (is the orbit really aperiodic?)
+    if a.long_periods > a.periods:
+        items += [(r["H"], round(r["v"], 6), a.long_periods, a.cells, a.tol) for r in done
+                  if r["status"] == "not_periodic" and r["periods_max"] == a.periods
+                  and (r["H"], round(r["v"], 6), a.cells, a.tol, a.long_periods) not in have]
     # the dearest first (the touchdown range) so that the workers finish together
     items.sort(key=lambda it: abs(it[1] - 0.45))
     print(f"{len(items)} runs to do ({len(have)} already in {out})", flush=True)
@@ -123,8 +131,18 @@ def main(argv=None) -> int:
                 with out.open("a") as f:
                     f.write(json.dumps(row) + "\n")
                 rows.append(row)
+                if row["status"] == "not_periodic" and a.long_periods > row["periods_max"]:
+                    print(f"  (not periodic within {row['periods_max']:g} periods: run it again with the same "
+                          f"command to go on to {a.long_periods:g})", flush=True)
                 print(f"[{k}/{len(items)}, {time.perf_counter() - t0:.0f} s] H = {row['H']:g} V/U_c = {row['v']:.2f}: "
                       f"{row['status']} {row['pattern']} ({row['wall_s']:.1f} s)", flush=True)
+    # a point run twice (to --long-periods): its longer run is the one reported
+    best: dict = {}
+    for r in rows:
+        key = (r["H"], round(r["v"], 6))
+        if key not in best or r["periods_max"] > best[key]["periods_max"]:
+            best[key] = r
+    rows = list(best.values())
     print(table(rows))
     print(totals(rows))
     return 0

@@ -216,6 +216,29 @@ def test_pattern_sequence_at_H1(tmp_path, v, pattern, freq):
         assert (tmp_path / "r" / f).is_file(), f
 
 
+# -- the grid's hard points: touchdowns ahead of the contact, flat heels ----------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("v,patterns", [(0.30, ("translated_coiling",)),
+                                        (0.625, ("meanders",))])
+def test_touchdown_speeds_at_H1_end_with_a_named_pattern(v, patterns):
+    """Two speeds of the issue's table where the old scene fell over (a TS step failure after a touchdown).
+
+    Defaults of the case (40 P3 cells, tol 1e-5, from the coil): the run goes through its
+    touchdowns, arches and rolls and ends with the pattern named (measured: translated
+    coiling at 0.30 U_c, f/Omega_c 0.8789, one touchdown laying a 1.43 R_c arch; meanders at
+    0.625 U_c, 0.7921, one touchdown), never below the belt by more than 1e-3 R_c (the
+    issue's bound), volume balanced to 10 tol.
+    """
+    ref = belt_io.prepare(TH1, Discretisation(n_cells=40, degree=3))
+    sim, run = belt_io.run_belt(ref, v * ref.U_c, options=BeltOptions(tol=1e-5, order=3), t_max=40 * ref.T_c)
+    assert run.status == "ok" and run.pattern in patterns, (run.pattern, run.reason)
+    assert run.touchdowns + run.rolls >= 1, run.events
+    assert run.max_penetration < 1e-3 * ref.R_c, run.max_penetration
+    assert run.mass_balance < 1e-4, run.mass_balance
+    assert sim.recorder.max_tangent_defect < sim.opt.tangent_tol
+
+
 # -- 8. bad input, restart, resume ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("args,what", [(["--V-over-Uc", "-1"], "--V-over-Uc"), (["--V", "0.1", "--V-over-Uc", "0.3"],

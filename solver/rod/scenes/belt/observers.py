@@ -8,7 +8,8 @@ after every accepted step, ``event(sim, ev, piece)`` after a contact event, and
 :class:`Recorder` keeps the seed's contact variables at every step, the trace laid on the
 belt (the contact's track and the pieces laid at once by events), snapshots of the hanging
 thread, the time average of the radius profile a(z) once the pattern is periodic, and the
-checks: the volume balance :math:`Qt = \Delta V_{hanging} + V_{laid}`, the instantaneous
+checks: the volume balance :math:`Qt = \Delta V_{hanging} + V_{laid}` (relative to the volume
+in play, the hanging volume at the start plus the volume fed), the instantaneous
 power identity of physics notes section 2, the penetration below the belt.
 
 :class:`PatternDetector` watches the contact orbit on the Poincare section "y through its
@@ -79,7 +80,10 @@ class Recorder:
             laid = (vals[0, i["Vl"]] - self.laid0) * sim.Q
             fed = sim.Q * (sim.t - self.t0)
             if fed > 0:
-                self.max_mass_error = max(self.max_mass_error, abs(fed - (hang - self.hanging0) - laid) / fed)
+                # relative to the volume in play, the hanging thread's and what was fed since (the
+                # fed volume alone vanishes at the start, where the error is that of the section)
+                self.max_mass_error = max(self.max_mass_error,
+                                          abs(fed - (hang - self.hanging0) - laid) / (fed + self.hanging0))
             if rates is not None:
                 # the first steps after a restart have the rates of BDF1 and BDF2 (first and second
                 # order from the restart's state): their identity is kept apart

@@ -92,17 +92,10 @@ class RodProblem:
             rates :math:`x_t, d_t` at fixed arc length are built for the fields.
         flux: name of the flux-deviation component :math:`q` (``A = Q(1+q)/U``), if any.
         area: name of the section component :math:`\hat A` (``A = Q\hat A/U_0``), if any.
-        unit_tangent: (time-dependent only) take the tangent's rate projected on the plane
-            normal to d, :math:`d_t - (d\cdot d_t)\,d/|d|^2`, in the kinematics. The exact
-            rate of a unit vector has no component along it, so this changes nothing in the
-            continuum; discretely it stops the time integrator's rates (whose radial part is
-            the integration error) from feeding a drift of :math:`|d|` along the thread
-            (measured 1e-3 at the belt's contact without it).
     """
 
     def __init__(self, thread: Thread, disc: Discretisation, names, frame: str, *, extra_constants=None,
-                 time_dependent: bool = False, flux: str | None = None, area: str | None = None,
-                 unit_tangent: bool = False):
+                 time_dependent: bool = False, flux: str | None = None, area: str | None = None):
         import ufl
 
         self.thread = thread
@@ -126,9 +119,6 @@ class RodProblem:
             vec = ufl.as_vector
             rates = {"x": vec([at_fixed_s(f"x{k}") for k in range(3)]),
                      "d": vec([at_fixed_s(f"d{k}") for k in range(3)])}
-            if unit_tangent:
-                d = vec([b[f"d{k}"] for k in range(3)])
-                rates["d"] = rates["d"] - ufl.dot(d, rates["d"]) / ufl.dot(d, d) * d
         self.R = rod_fields(b, self.c, frame, rates=rates, flux=b[flux] if flux else None,
                             area=b[area] if area else None)
         self.solver = None

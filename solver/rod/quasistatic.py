@@ -128,7 +128,7 @@ class QuasiStaticRod:
         consts = {"V": float(V), "Vy": 0.0, "stuck": 0.0, "h": 0.0, "dz": 0.0}
         rod = self.rod = RodProblem(thread, disc, names, "lab", extra_constants=consts,
                                     time_dependent=True, flux="q" if mass == "flux" else None,
-                                    area="A" if mass == "area" else None, unit_tangent=mass == "area")
+                                    area="A" if mass == "area" else None)
         R, c, b = rod.R, rod.c, rod.bvp
         L = R.L
         U = R.U

@@ -90,33 +90,35 @@ class ThreadGeometry:
         return float(best[0] - h), float(best[1])
 
     def _refine(self, z: np.ndarray, lo: float, hi: float) -> tuple[float, float]:
-        """The minimum of z in [lo, hi], where z' changes sign from - to +: safeguarded Newton on z'."""
-        P = self.P
-        col = z[:, None]
+        """The minimum of z in [lo, hi], where z' changes sign from - to +: the roots of z' in closed form.
 
-        def dz(s):
-            return float(P(col, [s], derivative=True)[0, 0])
+        On each cell the interpolant is a polynomial of the element's degree; its derivative's
+        roots (a quadratic's for P3) inside the bracket are exact, and the lowest of z there
+        (with the bracket's ends) is the minimum.
+        """
+        cands = [lo, hi]
+        for c in np.unique(self.P._cells(np.array([lo, hi]))):
+            coef = self._cell_poly(z, int(c))                  # z on cell c in the local u = sigma - a
+            a = self.P.bounds[c]
+            for r in np.roots(np.polyder(coef)) if len(coef) > 2 else []:
+                if abs(r.imag) < 1e-12 and lo <= a + r.real <= hi:
+                    cands.append(a + r.real)
+        cands = np.array(cands)
+        vals = self._eval_cells(z, cands)
+        j = int(np.argmin(vals))
+        return float(vals[j]), float(cands[j])
 
-        a, b = lo, hi
-        fa, fb = dz(a), dz(b)
-        s = a - fa * (b - a) / (fb - fa) if fb != fa else 0.5 * (a + b)
-        for _ in range(30):
-            fs = dz(s)
-            if fs < 0.0:
-                a, fa = s, fs
-            else:
-                b, fb = s, fs
-            h = 1e-7 * (hi - lo)
-            d2 = (dz(min(s + h, hi)) - dz(max(s - h, lo))) / (min(s + h, hi) - max(s - h, lo))
-            step = fs / d2 if d2 > 0.0 else np.inf
-            s_new = s - step
-            if not (a < s_new < b):
-                s_new = 0.5 * (a + b)
-            if abs(s_new - s) < 1e-14 or b - a < 1e-14:
-                s = s_new
-                break
-            s = s_new
-        return float(P(col, [s])[0, 0]), float(s)
+    def _cell_poly(self, z: np.ndarray, c: int) -> np.ndarray:
+        """The coefficients (highest first) of the interpolant on cell c in u = sigma - sigma_c."""
+        if not hasattr(self, "_vinv"):
+            k = self.k
+            self._vinv = [np.linalg.inv(np.vander(nodes - nodes[0], k + 1)) for nodes in self.P.cell_nodes]
+        return self._vinv[c] @ z[self.k * c: self.k * c + self.k + 1]
+
+    def _eval_cells(self, z: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """The interpolant of z at pts (each in its cell), by the cells' polynomials."""
+        cells = self.P._cells(pts)
+        return np.array([np.polyval(self._cell_poly(z, int(c)), p - self.P.bounds[c]) for c, p in zip(cells, pts)])
 
     def contact_state(self, vals: np.ndarray, rates: np.ndarray | None, U0: float) -> dict:
         """The seed's contact variables (physics notes section 6) of a nodal state.

@@ -398,7 +398,13 @@ def _resume_rows(folder: Path) -> int:
 def test_two_concurrent_runs_into_one_folder(tmp_path):
     with case_process(*UC, "--out", "uc", cwd=tmp_path) as first:
         _wait_for(lambda: _resume_rows(tmp_path / ".uc.resume") >= 2, what="the first run to start its sweep")
-        p = run_case(*UC, out="uc", cwd=tmp_path, timeout=120)
+        # the first run is held (SIGSTOP) while the second tries: on a fast machine it could
+        # otherwise finish its 240 points before the second has imported dolfinx
+        first.send_signal(signal.SIGSTOP)
+        try:
+            p = run_case(*UC, out="uc", cwd=tmp_path, timeout=120)
+        finally:
+            first.send_signal(signal.SIGCONT)
         assert p.returncode == 2
         lines = error_lines(p.stderr)
         assert len(lines) == 1 and f"in use by another run (PID {first.pid})" in lines[0], p.stderr

@@ -14,7 +14,7 @@ power identity of physics notes section 2, the penetration below the belt.
 
 :class:`PatternDetector` watches the contact orbit on the Poincare section "y through its
 mean, upward" and decides periodic (the section state (x, theta) returns within
-``return_tol`` times min(1, orbit size) after k crossings, twice in a row, smallest k),
+``max(return_tol, 10 tol)`` times min(1, orbit size) after k crossings, twice in a row, smallest k),
 straight (the contact has stopped moving, or the orbit shrinks geometrically), and names
 the measured orbit with the geometrical model's classifier.
 """
@@ -178,6 +178,10 @@ class PatternDetector:
     def __init__(self, options, scales: tuple[float, float, float]):
         self.opt = options
         self.R_c, self.T_c, self.U_c = scales
+        # a return distance is measured through the integrator's local error: the section
+        # crossings of a settled orbit scatter by about 5 tol (measured at tol 1e-3 on the still
+        # belt: 2e-3..8e-3 R_c), so a tolerance below 10 tol would pick a period by chance
+        self.return_tol = max(options.return_tol, 10 * options.tol)
         self.reset(0.0)
 
     def reset(self, t0: float) -> None:
@@ -270,10 +274,10 @@ class PatternDetector:
             rel = min(1.0, w)
             d1, d2 = self._distance(cr[-1], cr[-1 - k]), self._distance(cr[-2], cr[-2 - k])
             self.best_return = min(self.best_return, max(d1, d2) / rel)
-            if max(d1, d2) < opt.return_tol * rel:
+            if max(d1, d2) < self.return_tol * rel:
                 # the smallest period: a divisor of k whose returns are within a few tolerances
                 for j in range(1, k):
-                    if k % j == 0 and all(self._distance(cr[-1 - m], cr[-1 - m - j]) < 5 * opt.return_tol * rel
+                    if k % j == 0 and all(self._distance(cr[-1 - m], cr[-1 - m - j]) < 5 * self.return_tol * rel
                                           for m in range(k)):
                         k = j
                         break
@@ -350,7 +354,7 @@ class PatternDetector:
         dth = (half[:, 2] + base[:, 2] + np.pi) % (2 * np.pi) - np.pi
         sym_err = max(np.max(np.abs(half[:, 0] - base[:, 0])), np.max(np.abs(half[:, 1] + base[:, 1])),
                       np.max(np.abs(dth)))
-        symmetric = bool(sym_err < 20 * self.opt.return_tol)
+        symmetric = bool(sym_err < 20 * self.return_tol)
         s = (tt - tt[0]) * self.U_c / self.R_c
         v = V / self.U_c
         sig = patterns.signature(s, traj, v, T * self.U_c / self.R_c, symmetric, n_per)

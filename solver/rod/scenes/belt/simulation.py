@@ -175,7 +175,7 @@ class BeltSimulation:
                               f"{self.t - det.periodic_at:.4g} after the orbit became periodic")
                 else:
                     reason = (f"no periodic orbit within t = {t_max:.4g} (best return distance {det.best_return:.2e} "
-                              f"of the orbit's size, tolerance {opt.return_tol:.1e})")
+                              f"of the orbit's size, tolerance {det.return_tol:.1e})")
                 break
             if integ.stats.steps >= opt.max_steps:
                 reason = f"stopped after {opt.max_steps} steps"

@@ -36,6 +36,26 @@ root of the number of unknowns) is accepted as such.
 Error control weighs each unknown with ``atol + rtol |y|``; the algebraic unknowns of a DAE
 (forces, moments, rates) can be left out of it by a huge ``atol`` (see ``atol`` below), as
 DASSL recommends for the higher-index parts.
+
+**The cost of a step** (measured on the belt scene, docs/timestepping.md). Three choices:
+
+* ``linear_solver``: ``"petsc"``, the PC that the PETSc options say (by default LU,
+  quotient minimum degree ordering, PETSc's own); ``"lu"``, the same LU with its cost
+  counted (a python PC around it); ``"sparse"``, PETSc's LU on the matrix's true
+  nonzeros (:class:`solver.numerics.linsolve.SparseLU`: dolfinx's pattern of a vector space
+  is full in the components, a quarter of it is nonzero on the rod); ``"condensed"``, the
+  block solver of :mod:`solver.numerics.condensed` (static condensation of the
+  cell-interior nodes and a band LU of the vertex system; interval meshes only).
+* ``matrix_type``: ``"aij"`` or ``"baij"``, the PETSc matrix dolfinx assembles into; on a
+  blocked space ``baij`` takes each cell's dense element matrix block by block, several
+  times faster than ``aij``'s row-by-row insertion (the default with the python solvers).
+* ``jacobian``: ``"combined"``, one form :math:`\partial_y F + a\,\partial_{\dot y}F`;
+  ``"split"``, the two parts assembled as two matrices and combined (MatAXPY) into the
+  Newton matrix, so a change of the shift alone re-forms it without an assembly.
+
+The residual is assembled without dolfinx's lifting when the state satisfies the Dirichlet
+values to round-off (then the lifting adds round-off), which halves its cost; the lifting is
+kept for a state off them.
 """
 from __future__ import annotations
 
@@ -63,6 +83,13 @@ class StepStats:
     t_residual: float = 0.0
     t_jacobian: float = 0.0
     t_total: float = 0.0
+    #: the Newton matrix re-formed from stale parts with a new shift (``jacobian="split"``)
+    reshifts: int = 0
+    #: CPU time (time.process_time) of the same parts; the wall times above count the waits
+    #: of a shared machine too
+    cpu_residual: float = 0.0
+    cpu_jacobian: float = 0.0
+    cpu_total: float = 0.0
     extra: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
@@ -70,6 +97,13 @@ class StepStats:
         d = dict(self.__dict__)
         d.update(d.pop("extra"))
         return d
+
+
+#: the linear solvers (see the module docstring)
+LINEAR_SOLVERS = ("petsc", "lu", "sparse", "condensed")
+#: how the Newton matrix is assembled
+JACOBIANS = ("combined", "split")
+MATRIX_TYPES = ("aij", "baij")
 
 
 class TSIntegrator:
@@ -95,34 +129,69 @@ class TSIntegrator:
         shift_tol: refresh when the shift changed by more than this fraction.
         petsc_options: extra options (e.g. ``{"ts_bdf_order": 3}``), applied last.
         at_time: called with t before every assembly (time-dependent data: set Constants).
+        linear_solver: ``"petsc"``, ``"lu"``, ``"sparse"`` or ``"condensed"`` (module docstring).
+        jacobian: ``"combined"`` or ``"split"`` (module docstring).
+        matrix_type: ``"aij"`` or ``"baij"`` (default: ``aij`` with ``"petsc"`` and ``"lu"``, else
+            ``baij``).
+        max_age: refresh the Jacobian when it is this many steps old (None: never for age).
+        refresh_rate: refresh the Jacobian during a Newton solve whose contraction rate (the
+            ratio of successive updates) is above this.
+        lifting: ``"auto"`` (dolfinx's lifting of the Dirichlet columns only for a state off
+            the Dirichlet values) or ``"always"`` (as before; for comparisons).
     """
 
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
                  dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
                  refresh_after: int = 3, shift_tol: float = 0.2, petsc_options=None, at_time=None,
-                 newton_kappa: float = 0.1):
+                 newton_kappa: float = 0.1, linear_solver: str = "petsc", jacobian: str = "combined",
+                 matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.3,
+                 lifting: str = "auto"):
         import ufl
         from dolfinx import fem
 
         from solver.errors import ParameterError
         from solver.numerics.fem_compat import petsc as fpetsc
 
+        for name, val, allowed in (("linear_solver", linear_solver, LINEAR_SOLVERS), ("jacobian", jacobian, JACOBIANS),
+                                   ("matrix_type", matrix_type, (*MATRIX_TYPES, None))):
+            if val not in allowed:
+                raise ParameterError(f"{name} must be one of {', '.join(map(str, allowed))}, got {val!r}")
         self._fp = fpetsc
         self.u, self.ut, self.bcs = u, ut, bcs
         V = u.function_space
+        comm = V.mesh.comm
+        if comm.size > 1 and linear_solver != "petsc":
+            linear_solver = "petsc"                 # the python solvers are sequential
+        if matrix_type is None:
+            matrix_type = "aij" if linear_solver in ("petsc", "lu") else "baij"
+        self.linear_solver, self.jacobian, self.matrix_type = linear_solver, jacobian, matrix_type
+        self.max_age, self.refresh_rate = max_age, refresh_rate
         self.shift = fem.Constant(V.mesh, PETSc.ScalarType(1.0))
         du = ufl.TrialFunction(V)
         J = ufl.derivative(F, u, du) + self.shift * ufl.derivative(F, ut, du)
         self.F_form, self.J_form = fem.form(F), fem.form(J)
         self.b = fpetsc.create_vector(self.F_form)
-        self.A = fpetsc.create_matrix(self.J_form)
+        def matrix(form):
+            return fpetsc.create_matrix(form) if matrix_type == "aij" else fpetsc.create_matrix(form, matrix_type)
+        self.A = matrix(self.J_form)
+        self._parts = None
+        if jacobian == "split":
+            self.Jy_form = fem.form(ufl.derivative(F, u, du))
+            self.Jyt_form = fem.form(ufl.derivative(F, ut, du))
+            self._parts = (matrix(self.Jy_form), matrix(self.Jyt_form))
+            fpetsc.assemble_matrix(self.A, self.J_form, bcs=bcs)    # its pattern, for MatCopy
+            self.A.assemble()
         self.stats = StepStats()
+        self.stats.extra.update(refresh_first=0, refresh_forced=0, refresh_slow=0, refresh_shift=0, refresh_age=0)
         self._J_shift = None
+        self._A_shift = None
+        self._age = 0
         self._force_refresh = True
         self.max_newton, self.refresh_after, self.shift_tol = max_newton, refresh_after, shift_tol
         self.at_time = at_time
+        self._bc_dofs = self._dirichlet_dofs(bcs) if lifting == "auto" else None
+        self._pc_ctx = None
 
-        comm = V.mesh.comm
         ts = self.ts = PETSc.TS().create(comm)
         ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
         ts.setType(PETSc.TS.Type.BDF)
@@ -158,6 +227,10 @@ class TSIntegrator:
                   "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
                   "pc_factor_mat_ordering_type": "qmd"}
         merged.update(petsc_options or {})
+        ordering = str(merged["pc_factor_mat_ordering_type"])
+        if linear_solver != "petsc":    # the PC is set below (a python context)
+            for k in ("pc_type", "pc_factor_mat_solver_type", "pc_factor_mat_ordering_type"):
+                merged.pop(k, None)
         for k, v in merged.items():
             opts[prefix + k] = v
         try:
@@ -169,6 +242,16 @@ class TSIntegrator:
         finally:
             for k in merged:
                 opts.delValue(prefix + k)
+        if linear_solver != "petsc":
+            from solver.numerics import linsolve
+            if linear_solver in ("lu", "sparse"):
+                self._pc_ctx = linsolve.SparseLU(ordering=ordering, compress=linear_solver == "sparse")
+            else:
+                from solver.numerics.condensed import IntervalLayout
+                self._pc_ctx = linsolve.CondensedPC(IntervalLayout.from_space(V))
+            pc = ts.getSNES().getKSP().getPC()
+            pc.setType(PETSc.PC.Type.PYTHON)
+            pc.setPythonContext(self._pc_ctx)
         self.newton_atol = newton_atol * n**0.5
         self.newton_kappa = newton_kappa
         self.rtol = rtol
@@ -177,47 +260,121 @@ class TSIntegrator:
         #: (huge atol) still count in it, at the tolerance times their size (see newton_scales)
         self._newton_atol_arr = self._atol_arr.copy()
         self._newton = {"dn": None, "f0": None, "rate": 0.5}
+        self._w = np.empty(n)
         self.ts.getSNES().setConvergenceTest(self._converged)
         # TS owns its solution vector; the Function is loaded from it for each assembly and
         # after each step (the callbacks overwrite the Function with stage values)
         self.y = petsc_vec(self.u).copy()
+        self._keep = self.y.duplicate()
+        self._bc_scratch = self.b.duplicate()
         self.ts.setSolution(self.y)
         self._last = (None, None)
 
+    @staticmethod
+    def _dirichlet_dofs(bcs):
+        """The constrained dofs (None when they cannot be listed: the lifting is then always applied)."""
+        try:
+            return np.unique(np.concatenate([np.asarray(bc.dof_indices()[0]) for bc in bcs])) if bcs else \
+                np.zeros(0, dtype=np.int32)
+        except (AttributeError, TypeError, IndexError):
+            return None
+
+    def _assemble_residual(self, b, x) -> None:
+        """F(x, xdot) into ``b`` with the Dirichlet rows x - g (as :func:`fem_compat.assemble_residual`).
+
+        dolfinx's lifting adds J(g - x) on the constrained columns: zero when the state
+        satisfies the Dirichlet values, as TS's states do up to round-off (the history
+        satisfies them, and its extrapolations do to a few ulps); then it is skipped (it packs
+        and assembles the Jacobian on the boundary cells: half the cost of a residual). A
+        state off them by more than 1e-13 (relative) is lifted.
+        """
+        fp = self._fp
+        lift = self._bc_dofs is None
+        if not lift and self._bc_dofs.size:
+            s = self._bc_scratch
+            fp.set_bc(s, self.bcs, x, -1.0)                 # x - g on the constrained dofs, only there
+            off = s.getArray(readonly=True)[self._bc_dofs]
+            xb = x.getArray(readonly=True)[self._bc_dofs]
+            lift = bool(np.any(np.abs(off) > 1e-13 * np.maximum(1.0, np.abs(xb))))
+        with b.localForm() as bl:
+            bl.set(0.0)
+        fp.assemble_vector(b, self.F_form)
+        if lift:
+            fp.apply_lifting(b, [self.J_form], bcs=[self.bcs], x0=[x], alpha=-1.0)
+            self.stats.extra["liftings"] = self.stats.extra.get("liftings", 0) + 1
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fp.set_bc(b, self.bcs, x, -1.0)
+
     # -- callbacks ---------------------------------------------------------------------------
     def _ifunction(self, ts, t, x, xdot, F):
-        from solver.numerics.fem_compat import assemble_residual
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if self.at_time is not None:
             self.at_time(t)
         x.copy(petsc_vec(self.u))
         xdot.copy(petsc_vec(self.ut))
         self._last = (x, xdot)
-        assemble_residual(F, self.F_form, self.J_form, self.bcs, x)
-        self.stats.residuals += 1
-        self.stats.t_residual += time.perf_counter() - t0
+        self._assemble_residual(F, x)
+        st = self.stats
+        st.residuals += 1
+        st.t_residual += time.perf_counter() - t0
+        st.cpu_residual += time.process_time() - c0
+
+    def _refresh_reason(self, it: int, a: float) -> str | None:
+        """Why the Jacobian must be assembled anew (None: it may be kept)."""
+        if self._J_shift is None:
+            return "refresh_first"
+        if self._force_refresh:
+            return "refresh_forced"
+        if it >= self.refresh_after or (it >= 1 and self._newton["rate"] > self.refresh_rate):
+            return "refresh_slow"
+        if self.max_age is not None and self._age >= self.max_age:
+            return "refresh_age"
+        if self.jacobian == "combined" and abs(a / self._J_shift - 1.0) > self.shift_tol:
+            return "refresh_shift"
+        return None
 
     def _ijacobian(self, ts, t, x, xdot, a, A, P):
         it = ts.getSNES().getIterationNumber()
-        stale = (self._J_shift is None or self._force_refresh or it >= self.refresh_after
-                 or abs(a / self._J_shift - 1.0) > self.shift_tol
-                 or (it >= 1 and self._newton["rate"] > 0.3))
-        if not stale:
-            return          # the matrix, and so PETSc's factorisation of it, is kept
-        t0 = time.perf_counter()
-        if self.at_time is not None:
-            self.at_time(t)
-        x.copy(petsc_vec(self.u))
-        xdot.copy(petsc_vec(self.ut))
-        self.shift.value = a
-        A.zeroEntries()
-        self._fp.assemble_matrix(A, self.J_form, bcs=self.bcs)
-        A.assemble()
-        self._newton["rate"] = 0.05          # a fresh Jacobian: expect fast convergence
-        self._J_shift = a
-        self._force_refresh = False
-        self.stats.jacobians += 1
-        self.stats.t_jacobian += time.perf_counter() - t0
+        reason = self._refresh_reason(it, a)
+        reshift = reason is None and self.jacobian == "split" and abs(a / self._A_shift - 1.0) > self.shift_tol
+        if reason is None and not reshift:
+            return          # the matrix, and so the factorisation of it, is kept
+        t0, c0 = time.perf_counter(), time.process_time()
+        st = self.stats
+        if reason is not None:
+            if self.at_time is not None:
+                self.at_time(t)
+            x.copy(petsc_vec(self.u))
+            xdot.copy(petsc_vec(self.ut))
+            if self.jacobian == "combined":
+                self.shift.value = a
+                self._assemble_matrix(A, self.J_form, 1.0)
+            else:
+                self.shift.value = a             # for the lifting (a state off the Dirichlet values)
+                Jy, Jyt = self._parts
+                self._assemble_matrix(Jy, self.Jy_form, 1.0)
+                self._assemble_matrix(Jyt, self.Jyt_form, 0.0)
+            self._newton["rate"] = 0.05          # a fresh Jacobian: expect fast convergence
+            self._J_shift = a
+            self._age = 0
+            self._force_refresh = False
+            st.jacobians += 1
+            st.extra[reason] += 1
+        else:
+            st.reshifts += 1
+        if self.jacobian == "split":
+            Jy, Jyt = self._parts
+            same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+            Jy.copy(A, structure=same)
+            A.axpy(a, Jyt, structure=same)
+        self._A_shift = a
+        st.t_jacobian += time.perf_counter() - t0
+        st.cpu_jacobian += time.process_time() - c0
+
+    def _assemble_matrix(self, M, form, diagonal: float) -> None:
+        M.zeroEntries()
+        self._fp.assemble_matrix(M, form, bcs=self.bcs, diagonal=diagonal)
+        M.assemble()
 
     def _converged(self, snes, it, norms):
         """Newton's convergence test (see the module docstring)."""
@@ -231,9 +388,14 @@ class TSIntegrator:
             return R.CONVERGED_FNORM_ABS if fnorm <= self.newton_atol else R.ITERATING
         if fnorm <= self.newton_atol:
             return R.CONVERGED_FNORM_ABS
-        x = snes.getSolution().getArray()
-        d = snes.getSolutionUpdate().getArray()
-        dn = float(np.sqrt(np.mean((d / (self._newton_atol_arr + self.rtol * np.abs(x))) ** 2)))
+        x = snes.getSolution().getArray(readonly=True)
+        d = snes.getSolutionUpdate().getArray(readonly=True)
+        w = self._w                         # RMS of d / (atol + rtol |x|), without temporaries
+        np.abs(x, out=w)
+        w *= self.rtol
+        w += self._newton_atol_arr
+        np.divide(d, w, out=w)
+        dn = float(np.sqrt(np.dot(w, w) / w.size))
         if st["dn"] is not None and st["dn"] > 0:
             st["rate"] = max(0.2 * st["rate"], dn / st["dn"])
         st["dn"] = dn
@@ -269,11 +431,12 @@ class TSIntegrator:
             SolveError: the step could not be taken (TS diverged, or the step fell below
                 its minimum); the state is that of the last accepted step.
         """
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         rej0 = self.ts.getStepRejections()
         fail0 = self.ts.getSNESFailures()
         its0 = self.ts.getSNESIterations()
-        keep = self.y.copy()
+        keep = self._keep
+        self.y.copy(keep)
         t_keep = self.time
         try:
             with np.errstate(all="ignore"), petsc_callbacks():
@@ -285,8 +448,6 @@ class TSIntegrator:
             raise SolveError(f"time step from t={t_keep:.6g} failed in PETSc TS (error code {e.ierr}; "
                              f"last step {self.dt:.3g}, {self.ts.getStepRejections() - rej0} rejected attempts)",
                              str(self.ts.getConvergedReason()), float("nan"), 0) from None
-        finally:
-            keep.destroy()
         reason = self.ts.getConvergedReason()
         if reason < 0:
             self.y.copy(petsc_vec(self.u))
@@ -301,7 +462,11 @@ class TSIntegrator:
         st.newton_iterations += self.ts.getSNESIterations() - its0
         if rej:
             self._force_refresh = True
+        self._age += 1
         st.t_total += time.perf_counter() - t0
+        st.cpu_total += time.process_time() - c0
+        if self._pc_ctx is not None:
+            st.extra.update(self._pc_ctx.counters())
 
     def newton_scales(self, scales: np.ndarray) -> None:
         """Set the sizes (per dof) of the unknowns left out of the error control, for Newton's test.
@@ -366,8 +531,14 @@ class TSIntegrator:
     def destroy(self) -> None:
         """Free the PETSc objects."""
         self.ts.destroy()
+        if self._pc_ctx is not None and hasattr(self._pc_ctx, "destroy"):
+            self._pc_ctx.destroy()
         self.y.destroy()
+        self._keep.destroy()
+        self._bc_scratch.destroy()
         self.A.destroy()
+        for M in self._parts or ():
+            M.destroy()
         self.b.destroy()
         if self._atol_vec is not None:
             self._atol_vec.destroy()

@@ -44,6 +44,16 @@ CONFIGS = {
     "condensed baij": {"linear_solver": "condensed", "matrix_type": "baij"},
     "sparse baij split": {"linear_solver": "sparse", "matrix_type": "baij", "jacobian": "split"},
 }
+#: the Newton and refresh settings tuned for the cheap factorisation (see docs/timestepping.md)
+TUNED = {"newton_kappa": 0.3, "refresh_rate": 0.5, "refresh_after": 4, "shift_tol": 0.3}
+CONFIGS.update({
+    "sparse baij tuned": {"linear_solver": "sparse", "matrix_type": "baij", **TUNED},
+    "sparse rcm tuned": {"linear_solver": "sparse", "matrix_type": "baij", **TUNED,
+                         "petsc_options": {"pc_factor_mat_ordering_type": "rcm"}},
+    "lu aij tuned": {"linear_solver": "lu", "matrix_type": "aij", **TUNED},
+    "condensed tuned": {"linear_solver": "condensed", "matrix_type": "baij", **TUNED},
+    "sparse split tuned": {"linear_solver": "sparse", "matrix_type": "baij", "jacobian": "split", **TUNED},
+})
 
 
 def _commit() -> str:
@@ -125,8 +135,8 @@ def belt_run(ref, v_over_uc: float, tol: float, ts_kwargs: dict, order: int = 3,
     return out
 
 
-def _median_runs(ref, v, tol, kw, repeats, **k) -> dict:
-    runs = [belt_run(ref, v, tol, kw, **k) for _ in range(repeats)]
+def _median(runs: list[dict]) -> dict:
+    """The first run's results with the median CPU and wall times of all."""
     out = dict(runs[0])
     for key in ("wall", "cpu_run", "cpu_finish", "cpu_ts", "cpu_residual", "cpu_jacobian", "cpu_factor", "cpu_solve"):
         vals = [r[key] for r in runs if r[key] is not None]
@@ -182,10 +192,14 @@ def work_precision(configs, tols, repeats: int, cells: int = 40, degree: int = 3
           f"({fine['steps']} steps)")
     rows = []
     for tol in tols:
+        # the repeats interleaved (A B C A B C ...): a change of the machine's load falls on all
+        runs = {name: [] for name in configs}
+        for _ in range(repeats):
+            for name in configs:
+                runs[name].append(belt_run(ref, v, tol, CONFIGS[name]))
         for name in configs:
-            r = _median_runs(ref, v, tol, CONFIGS[name], repeats)
-            rows.append(_row(name, tol, r, fine["freq"]))
-            print_rows(rows[-1:])
+            rows.append(_row(name, tol, _median(runs[name]), fine["freq"]))
+        print_rows(rows[-len(configs):])
     return rows
 
 
@@ -203,7 +217,8 @@ def linear_solvers(cells: int = 40, degree: int = 3, repeats: int = 21) -> list[
         sim, _ = belt_io.run_belt(ref, 0.9 * ref.U_c, t_max=3 * ref.T_c)
     integ = sim.integ
     Ab = integ.A                                     # BAIJ, the last Newton matrix
-    Aa = Ab.convert("aij")
+    Aa = PETSc.Mat()
+    Ab.convert("aij", Aa)                           # a copy (without ``out`` petsc4py converts in place)
     b = Aa.createVecLeft()
     b.setRandom()
     x = b.duplicate()

@@ -14,20 +14,27 @@ changed state (:meth:`TSIntegrator.restart`). The scene's events and outputs sta
 this module (it is generic).
 
 **Jacobian reuse.** Assembling and factorising the Jacobian costs far more than a residual
-(measured on the 18-field rod, P3, 40 cells: residual 0.05 ms, Jacobian 3.3 ms, LU 1.9 ms,
-triangular solves 0.1 ms). The IJacobian callback therefore decides when to refresh: at the
-first call, after a restart or a rejected step, when the shift has changed by more than
-``shift_tol`` relative to the one the matrix was assembled with, or when the current Newton
-solve has already taken ``refresh_after`` iterations (the stale matrix is not good enough
-any more). Otherwise it leaves the matrix untouched, and PETSc keeps its factorisation (the
-operator's state is unchanged).
+(measured on the 20-field rod of the belt scene, P3, 40 cells, CPU time on a loaded
+machine: residual 0.1 ms, a Newton iteration with its solve and test about 0.3 ms, Jacobian
+0.6 ms into BAIJ (4.7 ms into AIJ), LU of the true nonzeros about 3-4 ms (5-6 ms on
+dolfinx's pattern); docs/timestepping.md). The IJacobian callback therefore decides when to
+refresh: at the first call, after a restart or a rejected step, when the shift has changed
+by more than ``shift_tol`` relative to the one the matrix was assembled with (0.3, CVODE's
+rule), when the current Newton solve contracts slower than ``refresh_rate`` (0.5) or has
+already taken ``refresh_after`` iterations (4), or when the matrix is ``max_age`` steps
+old. Otherwise it leaves the matrix untouched, and the factorisation is kept (the
+operator's state is unchanged). The thresholds are set by measurement: an iteration costs
+a tenth of a refresh, so a few more iterations on a stale matrix are cheaper than a
+refresh (at the belt's tolerance 2e-6: 0.10 refreshes and 2.3 iterations a step).
 
 **Newton's convergence test** is the one of the BDF codes (Hairer & Wanner, *Solving ODEs
 II*, IV.8; CVODE): Newton on a stale Jacobian converges linearly at a rate :math:`\rho`,
 estimated from successive updates, and the error left after update :math:`\delta_k` is
 about :math:`\rho/(1-\rho)\,\|\delta_k\|`, measured in the error-control norm
 :math:`\|\cdot\|_w` (RMS of :math:`\delta_i/(a_i + r|y_i|)`). The iterate is accepted when
-that estimate is below ``newton_kappa`` (a fraction of the local error allowed) **and** the
+that estimate is below ``newton_kappa`` (a fraction of the local error allowed, 0.3: in
+CVODE's range, whose test allows 0.1 of the correction, about (q+1) times the local error;
+the belt's frequency moves by 2e-6 between 0.1 and 0.3) **and** the
 residual has fallen since the predictor, so a stalled iteration (rate near 1, or a residual
 that does not decrease) is never accepted: it is a failure, and TS retries with a smaller
 step after the Jacobian is refreshed. A residual below ``newton_atol`` (times the square
@@ -37,7 +44,8 @@ Error control weighs each unknown with ``atol + rtol |y|``; the algebraic unknow
 (forces, moments, rates) can be left out of it by a huge ``atol`` (see ``atol`` below), as
 DASSL recommends for the higher-index parts.
 
-**The cost of a step** (measured on the belt scene, docs/timestepping.md). Three choices:
+**The cost of a step** (measured on the belt scene, docs/timestepping.md). Three choices
+(the defaults: ``sparse``, ``baij``, ``combined``):
 
 * ``linear_solver``: ``"petsc"``, the PC that the PETSc options say (by default LU,
   quotient minimum degree ordering, PETSc's own); ``"lu"``, the same LU with its cost
@@ -142,9 +150,9 @@ class TSIntegrator:
 
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
                  dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
-                 refresh_after: int = 3, shift_tol: float = 0.2, petsc_options=None, at_time=None,
-                 newton_kappa: float = 0.1, linear_solver: str = "petsc", jacobian: str = "combined",
-                 matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.3,
+                 refresh_after: int = 4, shift_tol: float = 0.3, petsc_options=None, at_time=None,
+                 newton_kappa: float = 0.3, linear_solver: str = "sparse", jacobian: str = "combined",
+                 matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.5,
                  lifting: str = "auto"):
         import ufl
         from dolfinx import fem

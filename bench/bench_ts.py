@@ -35,25 +35,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "bench" / "results"
 
-#: the configurations compared: name -> TSIntegrator keyword arguments
+#: the Newton and refresh settings before this work (kappa 0.1, refresh at rate 0.3 or 3
+#: iterations, shift change 0.2, after every rejected step)
+OLD = {"newton_kappa": 0.1, "refresh_rate": 0.3, "refresh_after": 3, "shift_tol": 0.2, "refresh_on_reject": True}
+#: the configurations compared: name -> TSIntegrator keyword arguments (the defaults are "sparse (default)")
 CONFIGS = {
-    "before (petsc LU, aij)": {"linear_solver": "petsc", "matrix_type": "aij", "lifting": "always"},
+    "before (petsc LU, aij)": {"linear_solver": "petsc", "matrix_type": "aij", "lifting": "always", **OLD},
+    "lu aij, old policy": {"linear_solver": "lu", "matrix_type": "aij", **OLD},
+    "sparse baij, old policy": {"linear_solver": "sparse", "matrix_type": "baij", **OLD},
     "lu aij": {"linear_solver": "lu", "matrix_type": "aij"},
     "lu baij": {"linear_solver": "lu", "matrix_type": "baij"},
-    "sparse baij": {"linear_solver": "sparse", "matrix_type": "baij"},
-    "condensed baij": {"linear_solver": "condensed", "matrix_type": "baij"},
-    "sparse baij split": {"linear_solver": "sparse", "matrix_type": "baij", "jacobian": "split"},
+    "sparse (default)": {},
+    "sparse rcm": {"petsc_options": {"pc_factor_mat_ordering_type": "rcm"}},
+    "condensed": {"linear_solver": "condensed"},
+    "sparse split": {"jacobian": "split"},
 }
-#: the Newton and refresh settings tuned for the cheap factorisation (see docs/timestepping.md)
-TUNED = {"newton_kappa": 0.3, "refresh_rate": 0.5, "refresh_after": 4, "shift_tol": 0.3}
-CONFIGS.update({
-    "sparse baij tuned": {"linear_solver": "sparse", "matrix_type": "baij", **TUNED},
-    "sparse rcm tuned": {"linear_solver": "sparse", "matrix_type": "baij", **TUNED,
-                         "petsc_options": {"pc_factor_mat_ordering_type": "rcm"}},
-    "lu aij tuned": {"linear_solver": "lu", "matrix_type": "aij", **TUNED},
-    "condensed tuned": {"linear_solver": "condensed", "matrix_type": "baij", **TUNED},
-    "sparse split tuned": {"linear_solver": "sparse", "matrix_type": "baij", "jacobian": "split", **TUNED},
-})
 
 
 def _commit() -> str:
@@ -187,7 +183,7 @@ def work_precision(configs, tols, repeats: int, cells: int = 40, degree: int = 3
     from solver.rod.problem import Discretisation
     from solver.rod.scenes import belt_io
     ref = belt_io.prepare(Thread(H=1.0, a0=0.05, U0=0.05), Discretisation(n_cells=cells, degree=degree))
-    fine = belt_run(ref, v, ref_tol, CONFIGS["sparse baij"])
+    fine = belt_run(ref, v, ref_tol, {})
     print(f"reference: {cells} P{degree} cells, tol {ref_tol:g}: f/Omega_c = {fine['freq']:.10f} "
           f"({fine['steps']} steps)")
     rows = []
@@ -277,10 +273,36 @@ def linear_solvers(cells: int = 40, degree: int = 3, repeats: int = 21) -> list[
     return rows
 
 
+def meshes(tol_fine: float = 1e-7, tol: float = 2e-6, v: float = 0.9,
+           grid=((3, 24), (3, 40), (3, 60), (2, 40), (2, 60), (2, 90), (2, 120), (3, 80))) -> list[dict]:
+    """Spatial error of the frequency (runs at ``tol_fine``, against the finest P3 mesh) and the cost at ``tol``."""
+    from solver.rod.model import Thread
+    from solver.rod.problem import Discretisation
+    from solver.rod.scenes import belt_io
+    rows = []
+    for degree, cells in grid:
+        ref = belt_io.prepare(Thread(H=1.0, a0=0.05, U0=0.05), Discretisation(n_cells=cells, degree=degree))
+        fine = belt_run(ref, v, tol_fine, {})
+        prod = belt_run(ref, v, tol, {})
+        rows.append({"degree": degree, "cells": cells, "dofs": (degree * cells + 1) * 20, "freq_fine": fine["freq"],
+                     "freq": prod["freq"], "cpu_per_T": prod["cpu_run"] / prod["periods"],
+                     "steps_per_T": prod["steps"] / prod["periods"], "pattern": prod["pattern"]})
+        print(rows[-1])
+    f_ref = rows[-1]["freq_fine"]
+    print(f"spatial reference: P3, {rows[-1]['cells']} cells, tol {tol_fine:g}: f/Omega_c = {f_ref:.10f}")
+    print(f"{'P':>2s} {'cells':>5s} {'dofs':>5s} {'space err':>9s} {'err @tol':>9s} {'cpu/T':>6s} {'st/T':>5s}")
+    for r in rows:
+        r["err_space"] = abs(r["freq_fine"] / f_ref - 1.0)
+        r["err_total"] = abs(r["freq"] / f_ref - 1.0)
+        print(f"{r['degree']:2d} {r['cells']:5d} {r['dofs']:5d} {r['err_space']:9.1e} {r['err_total']:9.1e} "
+              f"{r['cpu_per_T']:6.3f} {r['steps_per_T']:5.1f}")
+    return rows
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer settings (a smoke run of the script)")
-    ap.add_argument("--only", choices=("work", "solvers"), default=None)
+    ap.add_argument("--only", choices=("work", "solvers", "mesh"), default=None)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--configs", nargs="*", default=None)
     ap.add_argument("--tols", nargs="*", type=float, default=None)
@@ -289,9 +311,11 @@ def main():
     print(machine())
     if a.only in (None, "solvers"):
         linear_solvers(repeats=7 if a.quick else 21)
+    if a.only in (None, "mesh"):
+        meshes(grid=((3, 24), (2, 40), (3, 40)) if a.quick else meshes.__defaults__[3])
     if a.only in (None, "work"):
-        configs = a.configs or (["before (petsc LU, aij)", "sparse baij"] if a.quick else list(CONFIGS))
-        tols = a.tols or ([1e-5] if a.quick else [1e-5, 3e-6, 1e-6])
+        configs = a.configs or (["before (petsc LU, aij)", "sparse (default)"] if a.quick else list(CONFIGS))
+        tols = a.tols or ([1e-5] if a.quick else [1e-5, 2e-6])
         rows = work_precision(configs, tols, 1 if a.quick else a.repeats)
         from solver.framework.results import write_csv
         cols = [k for k in rows[0] if k != "reasons"]

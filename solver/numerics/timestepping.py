@@ -146,6 +146,9 @@ class TSIntegrator:
             ratio of successive updates) is above this.
         lifting: ``"auto"`` (dolfinx's lifting of the Dirichlet columns only for a state off
             the Dirichlet values) or ``"always"`` (as before; for comparisons).
+        refresh_on_reject: refresh the Jacobian after a step rejected by the error test too
+            (it always is after a failed Newton solve; a rejected step's smaller dt changes the
+            shift, which ``shift_tol`` sees).
     """
 
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
@@ -153,7 +156,7 @@ class TSIntegrator:
                  refresh_after: int = 4, shift_tol: float = 0.3, petsc_options=None, at_time=None,
                  newton_kappa: float = 0.3, linear_solver: str = "sparse", jacobian: str = "combined",
                  matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.5,
-                 lifting: str = "auto"):
+                 lifting: str = "auto", refresh_on_reject: bool = False):
         import ufl
         from dolfinx import fem
 
@@ -173,7 +176,7 @@ class TSIntegrator:
         if matrix_type is None:
             matrix_type = "aij" if linear_solver in ("petsc", "lu") else "baij"
         self.linear_solver, self.jacobian, self.matrix_type = linear_solver, jacobian, matrix_type
-        self.max_age, self.refresh_rate = max_age, refresh_rate
+        self.max_age, self.refresh_rate, self.refresh_on_reject = max_age, refresh_rate, refresh_on_reject
         self.shift = fem.Constant(V.mesh, PETSc.ScalarType(1.0))
         du = ufl.TrialFunction(V)
         J = ufl.derivative(F, u, du) + self.shift * ufl.derivative(F, ut, du)
@@ -468,8 +471,9 @@ class TSIntegrator:
         st.rejected += rej
         st.newton_failures += self.ts.getSNESFailures() - fail0
         st.newton_iterations += self.ts.getSNESIterations() - its0
-        if rej:
-            self._force_refresh = True
+        failed = self.ts.getSNESFailures() - fail0
+        if failed or (rej and self.refresh_on_reject):
+            self._force_refresh = True      # a failed Newton solve: the matrix was not good enough
         self._age += 1
         st.t_total += time.perf_counter() - t0
         st.cpu_total += time.process_time() - c0

@@ -34,7 +34,8 @@ about :math:`\rho/(1-\rho)\,\|\delta_k\|`, measured in the error-control norm
 :math:`\|\cdot\|_w` (RMS of :math:`\delta_i/(a_i + r|y_i|)`). The iterate is accepted when
 that estimate is below ``newton_kappa`` (a fraction of the local error allowed, 0.3: in
 CVODE's range, whose test allows 0.1 of the correction, about (q+1) times the local error;
-the belt's frequency moves by 2e-6 between 0.1 and 0.3) **and** the
+the belt's frequency moves by 2e-6 between 0.1 and 0.3; ``start_kappa``, 0.01, for the first
+``order`` steps after a start or restart, from a possibly inconsistent state) **and** the
 residual has fallen since the predictor, so a stalled iteration (rate near 1, or a residual
 that does not decrease) is never accepted: it is a failure, and TS retries with a smaller
 step after the Jacobian is refreshed. A residual below ``newton_atol`` (times the square
@@ -149,6 +150,14 @@ class TSIntegrator:
         refresh_on_reject: refresh the Jacobian after a step rejected by the error test too
             (it always is after a failed Newton solve; a rejected step's smaller dt changes the
             shift, which ``shift_tol`` sees).
+        fresh_rate: the contraction rate assumed on a fresh Jacobian until two updates measure it.
+        start_kappa: ``newton_kappa`` of the first ``order`` steps after a start or restart,
+            which also refresh at 3 iterations and a rate of 0.3 (the rules before): from a
+            state whose algebraic unknowns may be inconsistent, with steps far below the
+            tolerance's, Newton's error must be small against the step's change, not only
+            against the local error allowed (with 0.3 and 4 iterations there the belt scene's
+            volume balance, relative to the volume fed since the start, was off by 2e-4 after
+            its first step).
     """
 
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
@@ -156,7 +165,8 @@ class TSIntegrator:
                  refresh_after: int = 4, shift_tol: float = 0.3, petsc_options=None, at_time=None,
                  newton_kappa: float = 0.3, linear_solver: str = "sparse", jacobian: str = "combined",
                  matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.5,
-                 lifting: str = "auto", refresh_on_reject: bool = False):
+                 lifting: str = "auto", refresh_on_reject: bool = False, fresh_rate: float = 0.05,
+                 start_kappa: float = 0.1):
         import ufl
         from dolfinx import fem
 
@@ -177,6 +187,9 @@ class TSIntegrator:
             matrix_type = "aij" if linear_solver in ("petsc", "lu") else "baij"
         self.linear_solver, self.jacobian, self.matrix_type = linear_solver, jacobian, matrix_type
         self.max_age, self.refresh_rate, self.refresh_on_reject = max_age, refresh_rate, refresh_on_reject
+        self.fresh_rate, self.start_kappa = fresh_rate, start_kappa
+        self._order = order
+        self._since_restart = 0
         self.shift = fem.Constant(V.mesh, PETSc.ScalarType(1.0))
         du = ufl.TrialFunction(V)
         J = ufl.derivative(F, u, du) + self.shift * ufl.derivative(F, ut, du)
@@ -336,7 +349,10 @@ class TSIntegrator:
             return "refresh_first"
         if self._force_refresh:
             return "refresh_forced"
-        if it >= self.refresh_after or (it >= 1 and self._newton["rate"] > self.refresh_rate):
+        after, rate = self.refresh_after, self.refresh_rate
+        if self._since_restart < self._order:            # the start's stricter rules (start_kappa)
+            after, rate = min(after, 3), min(rate, 0.3)
+        if it >= after or (it >= 1 and self._newton["rate"] > rate):
             return "refresh_slow"
         if self.max_age is not None and self._age >= self.max_age:
             return "refresh_age"
@@ -365,7 +381,7 @@ class TSIntegrator:
                 Jy, Jyt = self._parts
                 self._assemble_matrix(Jy, self.Jy_form, 1.0)
                 self._assemble_matrix(Jyt, self.Jyt_form, 0.0)
-            self._newton["rate"] = 0.05          # a fresh Jacobian: expect fast convergence
+            self._newton["rate"] = self.fresh_rate   # a fresh Jacobian: its rate is not known yet
             self._J_shift = a
             self._age = 0
             self._force_refresh = False
@@ -418,7 +434,8 @@ class TSIntegrator:
         # iterations (a first iteration from an inconsistent state may grow before it settles)
         if it >= 4 and rate >= 0.9 and fnorm >= min(st["f"][-4:-1]):
             return R.DIVERGED_DTOL
-        if rate < 0.9 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= self.newton_kappa:
+        kappa = self.newton_kappa if self._since_restart >= self._order else min(self.newton_kappa, self.start_kappa)
+        if rate < 0.9 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= kappa:
             return R.CONVERGED_SNORM_RELATIVE
         if it >= self.max_newton:
             return R.DIVERGED_MAX_IT
@@ -475,6 +492,7 @@ class TSIntegrator:
         if failed or (rej and self.refresh_on_reject):
             self._force_refresh = True      # a failed Newton solve: the matrix was not good enough
         self._age += 1
+        self._since_restart += 1
         st.t_total += time.perf_counter() - t0
         st.cpu_total += time.process_time() - c0
         if self._pc_ctx is not None:
@@ -527,6 +545,7 @@ class TSIntegrator:
         self.ts.setTimeStep(dt)
         self.ts.restartStep()
         self._force_refresh = True
+        self._since_restart = 0
         self.stats.restarts += 1
 
     def residual_norm(self) -> float:

@@ -1,13 +1,19 @@
 """Speed against error of the belt scene's time stepping (TSIntegrator's choices), in one run.
 
 Run from the project root: ``PYTHONPATH=. .venv/bin/python bench/bench_ts.py [--quick]``
-(``--only work|solvers|split``, ``--repeats N``).
+(``--only work|solvers|mesh``, ``--repeats N``, ``--configs NAME ...``, ``--tols TOL ...``;
+the whole run takes about 15 minutes on this machine, ``--quick`` about 2). The configurations
+are :data:`CONFIGS` (the TSIntegrator keywords of each), all in the same run and interleaved.
 
 The case: meanders at V = 0.9 U_c, H = 1, a0 = U0 = 0.05, from the standard start (the
 steady coil, the belt ramped up over 1.8 periods), BDF3, until the pattern is measured
 (about 14.5 coiling periods). The error is that of ``frequency_over_Omega_c`` against a
-run at tol 1e-8 on the same mesh (the time-stepping error; the spatial error of a mesh is
-measured against 80 P3 cells in ``--only mesh``).
+run at tol 1e-8 on the same mesh (the time-stepping error); ``--only mesh`` compares meshes
+(P2 and P3, 16 to 60 cells) at tol 2e-6 against that reference (time and space together).
+
+``--only solvers`` times each linear solver's factorisation and solve on a belt Newton matrix
+and checks that they agree with PETSc's LU. Instruction counts of the same loop, which the
+machine's load does not change: ``bench/callgrind_belt.py``.
 
 Costs are CPU seconds (``time.process_time``; the machine is shared, its wall time counts
 the other jobs' time too), medians over ``--repeats`` runs:
@@ -273,29 +279,30 @@ def linear_solvers(cells: int = 40, degree: int = 3, repeats: int = 21) -> list[
     return rows
 
 
-def meshes(tol_fine: float = 1e-7, tol: float = 2e-6, v: float = 0.9,
-           grid=((3, 24), (3, 40), (3, 60), (2, 40), (2, 60), (2, 90), (2, 120), (3, 80))) -> list[dict]:
-    """Spatial error of the frequency (runs at ``tol_fine``, against the finest P3 mesh) and the cost at ``tol``."""
+def meshes(tol: float = 2e-6, v: float = 0.9, ref_tol: float = 1e-8,
+           grid=((3, 16), (3, 24), (2, 40), (2, 60), (3, 40))) -> list[dict]:
+    """Each mesh at ``tol``: the frequency's error against 40 P3 cells at ``ref_tol`` (time and space), and the cost.
+
+    (Finer meshes are left out: 60 P3 cells need twice the steps, stability-limited, and 60 P2
+    cells at tol 1e-7 ran for more than 8 minutes; docs/timestepping.md.)
+    """
     from solver.rod.model import Thread
     from solver.rod.problem import Discretisation
     from solver.rod.scenes import belt_io
+    th = Thread(H=1.0, a0=0.05, U0=0.05)
+    f_ref = belt_run(belt_io.prepare(th, Discretisation(n_cells=40, degree=3)), v, ref_tol, {})["freq"]
     rows = []
+    print(f"reference: 40 P3 cells, tol {ref_tol:g}: f/Omega_c = {f_ref:.10f}")
+    print(f"{'P':>2s} {'cells':>5s} {'dofs':>5s} {'err f':>8s} {'cpu/T':>6s} {'st/T':>5s}")
     for degree, cells in grid:
-        ref = belt_io.prepare(Thread(H=1.0, a0=0.05, U0=0.05), Discretisation(n_cells=cells, degree=degree))
-        fine = belt_run(ref, v, tol_fine, {})
-        prod = belt_run(ref, v, tol, {})
-        rows.append({"degree": degree, "cells": cells, "dofs": (degree * cells + 1) * 20, "freq_fine": fine["freq"],
-                     "freq": prod["freq"], "cpu_per_T": prod["cpu_run"] / prod["periods"],
-                     "steps_per_T": prod["steps"] / prod["periods"], "pattern": prod["pattern"]})
-        print(rows[-1])
-    f_ref = rows[-1]["freq_fine"]
-    print(f"spatial reference: P3, {rows[-1]['cells']} cells, tol {tol_fine:g}: f/Omega_c = {f_ref:.10f}")
-    print(f"{'P':>2s} {'cells':>5s} {'dofs':>5s} {'space err':>9s} {'err @tol':>9s} {'cpu/T':>6s} {'st/T':>5s}")
-    for r in rows:
-        r["err_space"] = abs(r["freq_fine"] / f_ref - 1.0)
-        r["err_total"] = abs(r["freq"] / f_ref - 1.0)
-        print(f"{r['degree']:2d} {r['cells']:5d} {r['dofs']:5d} {r['err_space']:9.1e} {r['err_total']:9.1e} "
-              f"{r['cpu_per_T']:6.3f} {r['steps_per_T']:5.1f}")
+        ref = belt_io.prepare(th, Discretisation(n_cells=cells, degree=degree))
+        r = belt_run(ref, v, tol, {}, periods=25)
+        rows.append({"degree": degree, "cells": cells, "dofs": (degree * cells + 1) * 20, "freq": r["freq"],
+                     "err": abs(r["freq"] / f_ref - 1.0) if r["freq"] else None,
+                     "cpu_per_T": r["cpu_run"] / r["periods"], "steps_per_T": r["steps"] / r["periods"]})
+        x = rows[-1]
+        print(f"{degree:2d} {cells:5d} {x['dofs']:5d} {_fmt(x['err'], '8.1e')} {x['cpu_per_T']:6.3f} "
+              f"{x['steps_per_T']:5.1f}")
     return rows
 
 
@@ -312,7 +319,7 @@ def main():
     if a.only in (None, "solvers"):
         linear_solvers(repeats=7 if a.quick else 21)
     if a.only in (None, "mesh"):
-        meshes(grid=((3, 24), (2, 40), (3, 40)) if a.quick else meshes.__defaults__[3])
+        meshes(grid=((3, 16), (2, 40)) if a.quick else meshes.__defaults__[3])
     if a.only in (None, "work"):
         configs = a.configs or (["before (petsc LU, aij)", "sparse (default)"] if a.quick else list(CONFIGS))
         tols = a.tols or ([1e-5] if a.quick else [1e-5, 2e-6])

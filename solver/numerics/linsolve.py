@@ -174,7 +174,6 @@ class SparseLU(_Timed):
         self._cip = np.concatenate([[0], np.cumsum(counts)]).astype(PETSc.IntType)
         self._cix = r.indices[self._keep].astype(PETSc.IntType)
         self._cv = np.ascontiguousarray(src[self._take], dtype=PETSc.ScalarType)
-        self._nz_total = int(np.count_nonzero(vals))
         self.destroy()
         comm = A.getComm()
         self._C = PETSc.Mat().createAIJWithArrays((r.n, r.n), (self._cip, self._cix, self._cv), comm=comm)

@@ -15,8 +15,19 @@ wavelength, amplitude_over_R_c, ...), ``intervals.json`` in the format of ``gm_s
 a(z) of every periodic step and steady coiling's: the seed's Fig. 2 collapse; the
 largest deviation is in the summary), ``summary.json``, ``params.json``, and the
 pictures ``hysteresis.png`` (rod and model, up and down) and ``radius_collapse.png``.
-Resumable: every finished speed is saved next to the results folder; the same command
-continues an interrupted ramp.
+Each change of pattern between two consecutive speeds is located by bisection to
+``--refine-tol`` (each bisection run from the state on the side the ramp comes from;
+:mod:`solver.studies.transitions`): ``transitions.json`` (``{"up": [{"from", "to",
+"V_over_U_c", "lo", "hi", "resolved", ...}], "down": [...]}``); the refinement runs are rows
+of ``ramp.csv`` with ``kind`` refine (``intervals.json`` is the grid's).
+
+The defaults are the useful ramp: steps of 0.05 U_c from rest to 1.2 U_c (past the
+straight thread at U_c) and back, at most 40 coiling periods at each speed (a speed's
+pattern is measured after about 15 from its neighbour's state; the cap only costs where
+a run does not settle), 24 cells (the patterns and frequencies of 40 cells to 1e-4).
+
+Resumable: every finished run (and its final state) is saved next to the results folder;
+the same command continues an interrupted ramp to the same result.
 """
 from __future__ import annotations
 
@@ -34,13 +45,15 @@ from solver.rod.parameters import BeltStepParams, BeltThreadParams, check_belt_p
 class BeltRampParams(BeltStepParams, BeltThreadParams):
     """Parameters of the belt ramp."""
 
-    # the defaults are a quick look (7 speeds, a few minutes); the README's table is
-    # --dv 0.15 --cells 24 (17 speeds), a finer ramp takes proportionally longer
+    # the defaults are the useful ramp (49 speeds, each change of pattern located to
+    # 0.025 U_c); 24 cells name the same patterns as 40 with frequencies within 1e-4
     cells: int = param(24, "number of cells on the arc length", range=Range(4, 1e5, False, False))
     v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
-    dv: float = param(0.4, "belt-speed step, in U_c", range=Range(0, 1, True, False))
-    wait_periods: float = param(15.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
+    dv: float = param(0.05, "belt-speed step, in U_c", range=Range(0, 1, True, False))
+    wait_periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
+    refine_tol: float = param(0.025, "width in U_c to which each change of pattern is located by bisection "
+                              "(0: the grid's brackets)", range=Range(0, 1, False, False))
     down: bool = param(True, "also ramp back down")
     plots: bool = param(True, "write the PNG pictures")
 
@@ -58,10 +71,11 @@ def check(p: BeltRampParams) -> None:
 
 
 def cost(p: BeltRampParams) -> float:
-    """Rough run time [s]: about 12 s per speed at 40 P3 cells (a pattern measured in about 12 periods)."""
+    """Rough run time [s]: about 3 s per speed at 24 P3 cells (a pattern measured in about 15 periods)."""
     from solver.studies.ramp import schedule
-    n = len(schedule(p.v_min, p.v_max, p.dv, p.down))
-    return 5.0 + 12.0 * n * p.cells * p.degree / 120 * min(p.wait_periods, 25.0) / 25.0
+    from solver.studies.transitions import bisection_runs
+    n = len(schedule(p.v_min, p.v_max, p.dv, p.down)) + 8 * bisection_runs(p.dv, p.refine_tol)
+    return 5.0 + 3.0 * n * p.cells * p.degree / 72 * min(p.wait_periods, 15.0) / 15.0
 
 
 def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
@@ -72,117 +86,66 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
     from solver.framework.results import write_columns, write_json
     from solver.rod.scenes import belt_io
     from solver.rod.scenes.belt import BeltOptions
-    from solver.studies.ramp import ROW_KEYS, RampState, intervals, radius_collapse, run_ramp, schedule
+    from solver.studies import ramp as R
 
     th, record = thread_from(p)
-    disc = disc_from(p)
-    ref = belt_io.prepare(th, disc, ctx.petsc_options)
-    steps = schedule(p.v_min, p.v_max, p.dv, p.down)
+    ref = belt_io.prepare(th, disc_from(p), ctx.petsc_options)
+    steps = R.schedule(p.v_min, p.v_max, p.dv, p.down)
     params = {**as_dict(p), **record}
     meta = {"case": "belt_ramp", "params": {k: v for k, v in params.items() if k != "plots"}}
-    done = RampState.load(ctx.resume_dir, meta) if ctx.resume_dir is not None else RampState()
-    resumed = len(done.rows)
-    bar = tqdm(total=len(steps), initial=resumed, disable=not ctx.progress, desc="belt_ramp", unit="speed")
-
-    def save(st, sim, run):
-        if ctx.resume_dir is not None:
-            st.save(ctx.resume_dir, meta)
-
+    run_at = R.belt_run_at(ref, options=BeltOptions(tol=p.tol, order=p.order, measure_periods=p.measure_periods),
+                           wait_periods=p.wait_periods, ramp_periods=p.ramp_periods, perturbation=p.perturbation,
+                           petsc_options=ctx.petsc_options)
+    journal = R.journaled(run_at, ctx.resume_dir, meta)
+    bar = tqdm(total=len(steps), disable=not ctx.progress, desc="belt_ramp", unit="speed")
     t0 = time.perf_counter()
     try:
-        st = run_ramp(ref, steps, options=BeltOptions(tol=p.tol, order=p.order, measure_periods=p.measure_periods),
-                      wait_periods=p.wait_periods, ramp_periods=p.ramp_periods, perturbation=p.perturbation,
-                      done=done, on_step=save, progress=lambda n: bar.update(n - bar.n),
-                      petsc_options=ctx.petsc_options)
+        ramps = R.up_down(journal, [v for d, v in steps if d == "up"], down=p.down, tol=p.refine_tol or None,
+                          on_run=lambda r: bar.update(r.kind == "grid"))
     finally:
         bar.close()
     wall = time.perf_counter() - t0
     out = ctx.out
-    rows = st.rows
-    write_columns(out / "ramp.csv", {k: np.array([r.get(k) for r in rows], dtype=object) for k in ROW_KEYS})
-    iv = {"up": intervals(rows, "up"), "down": intervals(rows, "down") if p.down else []}
+    rows = R.table_rows(ramps)
+    write_columns(out / "ramp.csv", {k: np.array([r.get(k) for r in rows], dtype=object) for k in R.ROW_KEYS})
+    iv = {"up": R.intervals(rows, "up"), "down": R.intervals(rows, "down") if p.down else []}
     write_json(out / "intervals.json", iv)
-    gm = _gm_sweep(steps, p.down)
+    tr = {d: [t.as_dict() for t in ramps[d].transitions] if d in ramps else [] for d in ("up", "down")}
+    write_json(out / "transitions.json", {**tr, "tolerance": p.refine_tol})
+    gm = R.gm_sweep_on(steps, p.down)
     write_json(out / "gm_intervals.json", gm)
-    files = ["ramp.csv", "intervals.json", "gm_intervals.json", "params.json"]
-    if st.profiles:
-        cols = {k: [] for k in ("direction", "V_over_U_c", "pattern", "z", "a_mean", "a_steady_coiling")}
-        for prof in st.profiles:
-            n = len(prof["z"])
-            for k in ("direction", "V_over_U_c", "pattern"):
-                cols[k] += [prof[k]] * n
-            for k in ("z", "a_mean", "a_steady_coiling"):
-                cols[k] += list(prof[k])
-        write_columns(out / "radius_profiles.csv", {k: np.array(v, dtype=object) for k, v in cols.items()})
-        files.append("radius_profiles.csv")
+    files = ["ramp.csv", "intervals.json", "transitions.json", "gm_intervals.json", "params.json"]
+    prof = R.profiles(ramps)
+    files += R.write_profiles(out / "radius_profiles.csv", prof)
     write_json(out / "params.json", params)
-    collapse = radius_collapse(st.profiles, th.a0)
-    agree = _agreement(rows, gm)
-    summary = dict(intervals=iv, gm_intervals=gm, agreement_with_gm=agree, radius_collapse=collapse,
-                   U_c=ref.U_c, Omega_c=ref.Omega_c, R_c=ref.R_c, T_c=ref.T_c, steps=len(rows),
-                   resumed_steps=resumed, failed=[r["V_over_U_c"] for r in rows if r["pattern"] == "failed"],
+    grid = [r for r in rows if r["kind"] == "grid"]
+    n_new = len(rows) - journal.replayed
+    summary = dict(intervals=iv, transitions=tr, gm_intervals=gm, agreement_with_gm=R.agreement(grid, gm),
+                   radius_collapse=R.radius_collapse(prof, th.a0), U_c=ref.U_c, Omega_c=ref.Omega_c, R_c=ref.R_c,
+                   T_c=ref.T_c, steps=len(grid), refinement_runs=len(rows) - len(grid), resumed_steps=journal.replayed,
+                   failed=[r["V_over_U_c"] for r in rows if r["pattern"] == "failed"],
                    not_periodic=[r["V_over_U_c"] for r in rows if r["pattern"] == "not_periodic"],
-                   wall_time_s=wall, wall_time_per_step_s=wall / max(len(rows) - resumed, 1), params=params,
+                   wall_time_s=wall, wall_time_per_step_s=wall / max(n_new, 1),
+                   refinement_time_share=R.refinement_share(rows), params=params,
                    files=sorted(["summary.json", *files]))
     summary = plot_folder(out, "belt_ramp", summary, draw=p.plots)
     _report(summary, rows)
     return summary
 
 
-def _gm_sweep(steps, down: bool) -> dict:
-    """The geometrical model (seed law) swept over the same speeds: intervals as gm_sweep's.
-
-    The model is defined for 0 <= v <= 1; above V = U_c the thread is straight (the model's
-    own limit), so speeds above 1 are recorded as ``straight`` without a sweep.
-    """
-    from types import SimpleNamespace
-
-    from solver.gm.analysis import intervals, sweep
-
-    def run(vs, start=None):
-        inside = [v for v in vs if v <= 1.0]
-        recs = sweep(inside, None, start) if inside else []
-        it = iter(recs)
-        out = [next(it) if v <= 1.0 else SimpleNamespace(v=v, pattern="straight", orbit=None) for v in vs]
-        return out, (recs[-1].orbit.u0 if recs and recs[-1].orbit is not None else None)
-
-    vu = [v for d, v in steps if d == "up"]
-    up, last = run(vu)
-    out = {"up": intervals(up), "down": []}
-    if down:
-        # from the top speed down, as gm_sweep (and the rod's down intervals) do
-        vd = [vu[-1]] + [v for d, v in steps if d == "down"]
-        dn, _ = run(vd, last)
-        out["down"] = intervals(dn[::-1])
-    return out
-
-
-def _agreement(rows, gm) -> dict:
-    """Per direction: the speeds where the rod and the geometrical model name the same pattern."""
-    out = {}
-    for d in ("up", "down"):
-        same, n = 0, 0
-        for r in rows:
-            if r["direction"] != d:
-                continue
-            n += 1
-            v = r["V_over_U_c"]
-            g = [pat for pat, lo, hi in gm.get(d, []) if lo - 1e-9 <= v <= hi + 1e-9]
-            same += bool(g) and g[0] == r["pattern"]
-        out[d] = {"speeds": n, "same_pattern": same}
-    return out
-
-
 def _report(s: dict, rows) -> None:
-    print(f"belt ramp: {s['steps']} speeds ({s['resumed_steps']} resumed), U_c = {s['U_c']:.6g}, "
-          f"{s['wall_time_s']:.1f} s")
+    print(f"belt ramp: {s['steps']} speeds and {s['refinement_runs']} refinement runs ({s['resumed_steps']} "
+          f"resumed), U_c = {s['U_c']:.6g}, {s['wall_time_s']:.1f} s")
     for r in rows:
         f = r.get("frequency_over_Omega_c")
-        print(f"  {r['direction']:4s} v = {r['V_over_U_c']:.3f}  {r['pattern']:20s}"
-              + (f"  f/Omega_c = {f:.4f}" if f else ""))
+        print(f"  {r['direction']:4s} {'' if r['kind'] == 'grid' else '(refine) '}v = {r['V_over_U_c']:.4f}  "
+              f"{r['pattern']:20s}" + (f"  f/Omega_c = {f:.4f}" if f else ""))
     for d in ("up", "down"):
         print(f"  {d}: rod {s['intervals'][d]}")
         print(f"  {d}: GM  {s['gm_intervals'][d]}")
+        for t in s["transitions"][d]:
+            print(f"  {d}: {t['from']} -> {t['to']} at V/U_c = {t['V_over_U_c']:.4f} (bracket {t['lo']:.4f}.."
+                  f"{t['hi']:.4f}{'' if t['resolved'] else ', unresolved: ' + t['reason']})")
 
 
 registry.register("belt_ramp", "belt speed ramped up and down in time (FE rod): hysteresis against the "

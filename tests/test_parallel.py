@@ -122,10 +122,59 @@ def test_mpi_with_more_ranks_than_items(tmp_path):
     assert len(reports) == 1                            # rank 0 only
     r = json.loads(reports[0][7:])
     assert r["size"] == 3
-    assert r["1"] == [[0, 0, 0], "mpi (3 ranks)"]
-    assert r["2"] == [[0, 0, 0], [1, 10, 1], "mpi (3 ranks)"]   # round-robin: item 1 on rank 1
+    # handed out as ranks become free: any rank may compute any item, each item once, in item order
+    assert [x[:2] for x in r["1"][:-1]] == [[0, 0]] and r["1"][-1] == "mpi (3 ranks)"
+    assert [x[:2] for x in r["2"][:-1]] == [[0, 0], [1, 10]] and {x[2] for x in r["2"][:-1]} <= {0, 1, 2}
     assert r["0"] == ["mpi (3 ranks)"]
     assert r["resumed"] == 1 and r["values"] == [0, 10, 20, 30, 40]
+
+
+UNEVEN_SCRIPT = textwrap.dedent('''
+    import json, time
+    from solver.framework import parallel
+
+    def work(item, cache):
+        time.sleep(item)
+        return item
+
+    comm, rank, size = parallel.world()
+    # one long item first, then short ones: dealt round-robin, rank 0 would get the long one and
+    # half the short ones (busy 1.5 + 5 x 0.15 s against 0.75 s)
+    sw = parallel.run_items(work, [1.5] + [0.15] * 10)
+    if rank == 0:
+        print("REPORT " + json.dumps({"load": sw.load_balance(), "workers": [o.worker for o in sw.outcomes],
+                                      "values": [o.result for o in sw.outcomes], "wall": sw.wall_time_s}))
+''')
+
+
+def test_mpi_hands_out_items_as_ranks_become_free(tmp_path):
+    prefix = mpirun(2)
+    if prefix is None:
+        pytest.skip("no mpirun")
+    import subprocess
+    import sys
+    script = tmp_path / "uneven.py"
+    script.write_text(UNEVEN_SCRIPT)
+    p = subprocess.run([*prefix, sys.executable, str(script)], env=ENV, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    r = json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("REPORT ")][0][7:])
+    assert r["values"] == [1.5] + [0.15] * 10
+    long_worker = r["workers"][0]
+    # the rank with the long item did at most one short one besides; the other did the rest
+    assert r["workers"].count(long_worker) <= 2
+    load = r["load"]
+    assert set(load["workers"]) == {"0", "1"}
+    busy = [w["busy_s"] for w in load["workers"].values()]
+    assert sum(w["items"] for w in load["workers"].values()) == 11
+    assert max(busy) < 1.5 + 0.15 + 0.1 and min(busy) > 1.0, load
+    assert load["imbalance"] < 1.2 and r["wall"] < 2.2
+
+
+def test_load_balance_of_a_pool():
+    sw = parallel.run_items(square, list(range(6)), workers=2)
+    lb = sw.load_balance()
+    assert sum(w["items"] for w in lb["workers"].values()) == 6 and set(lb["workers"]) <= {"0", "1"}
+    assert lb["busy_s"] >= 0 and (lb["efficiency"] is None or 0 <= lb["efficiency"] <= 1.0 + 1e-9)
 
 
 OM = ["onset_map", "--H-min", "0.6", "--H-max", "1.0", "--cells", "20", "--scan-points", "6", "--no-plots",

@@ -7,9 +7,13 @@ others. :func:`run_items` computes them
 * serially, in this process;
 * on ``workers`` local processes (``multiprocessing``, spawn start method: each process
   builds its own PETSc objects), items handed out one at a time as processes become free;
-* on the ranks of an MPI job (``mpirun -n K python -m solver.case ...``): items dealt
-  round-robin to the ranks, each rank working on ``MPI.COMM_SELF`` meshes. Any number of
-  ranks works with any number of items, including ranks that get none.
+* on the ranks of an MPI job (``mpirun -n K python -m solver.case ...``): items handed out
+  one at a time as ranks become free (rank 0 computes items too, its dispatcher a thread;
+  round-robin when MPI lacks ``THREAD_MULTIPLE``), each rank working on ``MPI.COMM_SELF``
+  meshes. Any number of ranks works with any number of items, including ranks that get none.
+
+Items of very different costs (the heights of a phase diagram) are thus shared as the
+ranks or processes become free; :meth:`Sweep.load_balance` gives each one's busy time.
 
 ``cache`` is a dict that lives as long as the process (serial run, pool process or MPI
 rank) during one sweep: a worker keeps its meshes and solvers there to reuse them for its
@@ -41,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 _TAG = 7301
+_TAG_WORK = 7302
 _POLL_S = 0.02
 #: ``run_items(comm=WORLD)``: the communicator of :func:`world` (``comm=None``: no MPI).
 WORLD = object()
@@ -120,6 +125,27 @@ class Sweep:
     resumed: int = 0
     wall_time_s: float = 0.0
     failed: list[Outcome] = field(default_factory=list)
+
+    def load_balance(self) -> dict:
+        """Busy time and items of each worker (process or rank) in this run (resumed items left out).
+
+        ``efficiency`` is the busy time of all workers over workers x wall time (1: none
+        was ever idle); ``imbalance`` the largest busy time over the mean.
+        """
+        per = {w: {"items": 0, "busy_s": 0.0} for w in range(self.workers)}
+        for o in self.outcomes:
+            if o.resumed:
+                continue
+            d = per.setdefault(o.worker, {"items": 0, "busy_s": 0.0})
+            d["items"] += 1
+            d["busy_s"] += o.wall_time_s
+        busy = [d["busy_s"] for d in per.values()]
+        total = sum(busy)
+        mean = total / len(busy) if busy else 0.0
+        return {"workers": {str(w): d for w, d in sorted(per.items())}, "busy_s": total,
+                "wall_time_s": self.wall_time_s,
+                "efficiency": total / (len(busy) * self.wall_time_s) if busy and self.wall_time_s > 0 else None,
+                "imbalance": max(busy) / mean if mean > 0 else None}
 
 
 def _compute(fn, index, item, cache, catch, worker) -> Outcome:
@@ -317,6 +343,80 @@ def _stop_pool(pool, wait_s: float = 10.0) -> None:
 
 
 def _run_mpi(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done) -> list[Outcome]:
+    """Items handed out one at a time as ranks become free; rank 0 works too.
+
+    Rank 0's dispatcher is a thread: it answers every other rank's request (which brings
+    the outcome of that rank's last item) with the next pending item, or with None once none
+    is left, while rank 0's main thread computes items from the same queue. This needs MPI's
+    ``THREAD_MULTIPLE`` (the main thread's PETSc solves call MPI on their own communicator
+    meanwhile); without it the items are dealt round-robin (:func:`_run_mpi_static`). Every
+    wait polls and sleeps: a blocking MPI receive would spin a core the computing ranks need.
+    """
+    from mpi4py import MPI
+    if MPI.Query_thread() < MPI.THREAD_MULTIPLE:
+        return _run_mpi_static(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done)
+    rank, size = comm.Get_rank(), comm.Get_size()
+    cache: dict = {}
+    if rank != 0:
+        last = None
+        while True:
+            comm.send(last, dest=0, tag=_TAG)
+            req = comm.irecv(source=0, tag=_TAG_WORK)
+            while True:
+                done, i = req.test()
+                if done:
+                    break
+                time.sleep(_POLL_S)
+            if i is None:
+                return []
+            last = _compute(fn, i, items[i], cache, catch, rank)
+            _save(resume_dir, last)
+
+    import collections
+    import threading
+
+    queue = collections.deque(pending)
+    lock = threading.Lock()
+    received: list[Outcome] = []
+    bar = _bar(len(items), n_done, progress, desc)
+
+    def next_item():
+        with lock:
+            return queue.popleft() if queue else None
+
+    def dispatch():
+        stopped = 0
+        st = MPI.Status()
+        while stopped < size - 1:
+            if not comm.iprobe(source=MPI.ANY_SOURCE, tag=_TAG, status=st):
+                time.sleep(_POLL_S)
+                continue
+            src = st.Get_source()
+            o = comm.recv(source=src, tag=_TAG)
+            if o is not None:
+                received.append(o)
+                bar.update(1)
+            i = next_item()
+            comm.send(i, dest=src, tag=_TAG_WORK)
+            stopped += i is None
+
+    th = threading.Thread(target=dispatch, name="run_items-dispatch", daemon=True)
+    th.start()
+    ours: list[Outcome] = []
+    try:
+        while (i := next_item()) is not None:
+            o = _compute(fn, i, items[i], cache, catch, 0)
+            _save(resume_dir, o)
+            ours.append(o)
+            bar.update(1)
+        while th.is_alive():
+            th.join(_POLL_S * 5)
+    finally:
+        bar.close()
+    return ours + received
+
+
+def _run_mpi_static(fn, items, pending, comm, resume_dir, catch, progress, desc, n_done) -> list[Outcome]:
     """Round-robin over the ranks; results sent to rank 0 as they finish."""
     from mpi4py import MPI
     rank, size = comm.Get_rank(), comm.Get_size()

@@ -1,34 +1,38 @@
 """Quasi-static belt-speed ramps of the time-dependent rod: the seed's protocol for hysteresis.
 
-A ramp is a schedule of belt speeds; at each one the belt goes from the previous speed to the
+A ramp is a list of belt speeds; at each one the belt goes from the previous speed to the
 new one over ``ramp_periods`` coiling periods, the thread is given a small kick (so that
 it cannot stay on an unstable steady state for ever), and the run goes on until its pattern
 is measured or ``wait_periods`` have passed (then ``not_periodic``); the next speed starts
-from that final state. ``belt_ramp`` (up and down at one H) and ``phase_diagram`` (up at
-each H) are made of these.
+from that final state. Where two consecutive speeds give different patterns the transition
+is located by bisection from the state on the side the ramp comes from
+(:mod:`solver.studies.transitions`: the rod is its :func:`belt_run_at`). ``belt_ramp`` (up
+and down at one H) and ``phase_diagram`` (up and down at each H) are made of
+:func:`up_down`; :func:`journaled` keeps every outcome and state so that an interrupted ramp
+continues to the same result.
 
-A step whose run cannot go on (a :class:`~solver.errors.SolveError`) is recorded as
-``failed`` with the reason, and the next speed starts again from the last good state. A
-step is also capped at 120 time steps per coiling period waited (then ``not_periodic``,
-"stopped after N steps"): a heel chattering on the belt must not hold the sweep.
+A step whose run cannot go on (a :class:`~solver.errors.SolveError`, or the status
+``failed``) is recorded as ``failed`` with the reason, and the next speed starts again from
+the last good state. A step is also capped at 120 time steps per coiling period waited
+(then ``not_periodic``, "stopped after N steps"): a heel chattering on the belt must not
+hold the sweep.
 """
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from solver.errors import SolveError
-from solver.framework.results import write_text_atomic
 from solver.rod.scenes import belt_io
+from solver.studies.transitions import TOL, Journal, RampResult, ramp
 
 #: the columns of a ramp's table (ramp.csv, and the rows of phase_diagram.csv)
-ROW_KEYS = ("direction", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c", "wavelength",
-            "amplitude_over_R_c", "period", "U_contact_mean_over_U_c", "touchdowns", "simulated_time", "steps",
-            "wall_time_s", "reason")
+ROW_KEYS = ("direction", "kind", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c", "wavelength",
+            "amplitude_over_R_c", "period", "U_contact_mean_over_U_c", "touchdowns", "touchdowns_per_period",
+            "retries", "status", "simulated_time", "steps", "wall_time_s", "reason")
 
 
 def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[tuple[str, float]]:
@@ -42,118 +46,128 @@ def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[t
     return up + dn
 
 
-@dataclass
-class RampState:
-    """What a ramp has done: its rows and the final state to go on from (resumable)."""
-
-    rows: list = field(default_factory=list)
-    state: dict | None = None
-    profiles: list = field(default_factory=list)
-
-    def save(self, folder: Path, meta: dict) -> None:
-        """Write rows (JSON) and state (npz) atomically into ``folder``."""
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        if self.state is not None:
-            belt_io.save_checkpoint(folder / "state.npz", self.state, meta)
-        write_text_atomic(folder / "rows.json", json.dumps({"meta": meta, "rows": self.rows,
-                                                            "profiles": self.profiles}, default=_plain))
-
-    @classmethod
-    def load(cls, folder: Path, meta: dict) -> RampState:
-        """The saved ramp in ``folder`` if it is of the same run (``meta``), else an empty one."""
-        folder = Path(folder)
-        try:
-            d = json.loads((folder / "rows.json").read_text())
-        except (OSError, ValueError):
-            return cls()
-        if d.get("meta") != json.loads(json.dumps(meta, default=_plain)):
-            return cls()
-        st = None
-        if (folder / "state.npz").is_file():
-            st, _ = belt_io.load_checkpoint(folder / "state.npz")
-        elif d["rows"]:
-            return cls()
-        return cls(d["rows"], st, d.get("profiles", []))
+def rod_same(a: str, b: str) -> bool:
+    """Whether two outcomes of the rod are the same pattern (steady coiling is translated coiling at V = 0)."""
+    coil = ("steady_coiling", "translated_coiling")
+    return a == b or (a in coil and b in coil)
 
 
-def _plain(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
+def rod_usable(pattern: str) -> bool:
+    """Whether an outcome can bracket a transition: a pattern, not ``failed`` nor ``not_periodic``."""
+    return pattern not in ("failed", "not_periodic")
 
 
-def run_ramp(ref: belt_io.CoilReference, steps: list[tuple[str, float]], *, options, wait_periods: float,
-             ramp_periods: float = 1.0, perturbation: float = 1e-3, done: RampState | None = None,
-             on_step=None, progress=None, petsc_options=None) -> RampState:
-    """Run the schedule ``steps`` ((direction, V/U_c)) from ``done`` (or from the steady coil).
+def _failed_row(V: float, v: float, reason: str, wall: float) -> dict:
+    row = {k: None for k in ROW_KEYS}
+    row.update(V=V, V_over_U_c=v, pattern="failed", periodic=False, status="failed", wall_time_s=wall,
+               reason=reason)
+    return row
 
-    Args:
-        ref: the steady coil of the thread.
-        steps: the schedule (:func:`schedule`).
-        options: :class:`~solver.rod.scenes.belt.BeltOptions` of every run.
-        wait_periods: the longest run at one speed, in coiling periods.
-        ramp_periods: the belt's change of speed between two steps, in coiling periods.
-        perturbation: the kick at each step (in R_c).
-        done: a ramp already partly run (resumed); its rows are not run again.
-        on_step: called as ``on_step(ramp_state, sim, run)`` after each step (e.g. to save).
-        progress: called with the number of steps done.
 
-    Returns:
-        The ramp state: one row per step (:data:`ROW_KEYS`), the time-averaged a(z) of
-        each periodic step, the final state.
+def belt_run_at(ref: belt_io.CoilReference, *, options, wait_periods: float, ramp_periods: float = 1.0,
+                perturbation: float = 1e-3, petsc_options=None, profiles: bool = True):
+    """The rod on the belt as a system of :mod:`solver.studies.transitions`: ``run_at(v, state)``.
+
+    ``run_at(v, None)`` starts from the steady coil (the belt ramped up from rest, as
+    ``belt`` does); ``run_at(v, state)`` from another run's final state (``sim.checkpoint()``),
+    the belt going from that run's speed to v U_c over ``ramp_periods`` coiling periods, with a
+    kick of ``perturbation`` R_c. The run goes on until its pattern is measured or
+    ``wait_periods`` coiling periods have passed (``not_periodic``), at most 120 time steps
+    per coiling period waited (a heel chattering on the belt must not hold a sweep).
+
+    A run that cannot go on, a :class:`~solver.errors.SolveError` (today's scene) or a run
+    whose status is ``failed`` (the scene with the contact model), is the outcome ``failed``
+    with its reason, and gives no state. The row holds :data:`ROW_KEYS` (and, when the scene
+    gives them, ``status``, ``touchdowns_per_period``, ``retries``) and, for a periodic run
+    with ``profiles``, its time-averaged radius profile (``profile``: z, a_mean,
+    a_steady_coiling).
     """
     import dataclasses
 
-    st = done or RampState()
-    # at most 120 steps per coiling period waited on average (a pattern takes 55 to 80 at
-    # tol 1e-5): a heel chattering on the belt (an event every few steps, each a restart
-    # costing about 0.1 s) ends as not_periodic rather than holding the whole sweep
     options = dataclasses.replace(options, max_steps=min(options.max_steps, int(120 * wait_periods)))
-    for j, (direction, v) in enumerate(steps):
-        if j < len(st.rows):
-            continue
+
+    def run_at(v: float, state):
         V = v * ref.U_c
         t0 = time.perf_counter()
         try:
-            if st.state is None:
+            if state is None:
                 sim, run = belt_io.run_belt(ref, V, options=options, start="coiling", perturbation=perturbation,
                                             t_max=wait_periods * ref.T_c, petsc_options=petsc_options)
             else:
-                sim, run = belt_io.run_belt(ref, V, options=options, start="state", state=st.state,
+                sim, run = belt_io.run_belt(ref, V, options=options, start="state", state=state,
                                             perturbation=perturbation, ramp=ramp_periods,
                                             t_max=wait_periods * ref.T_c, petsc_options=petsc_options)
         except SolveError as e:
-            st.rows.append({"direction": direction, "V": V, "V_over_U_c": v, "pattern": "failed", "periodic": False,
-                            "frequency_over_Omega_c": None, "wavelength": None, "amplitude_over_R_c": None,
-                            "period": None, "U_contact_mean_over_U_c": None, "touchdowns": None,
-                            "simulated_time": None, "steps": None, "wall_time_s": time.perf_counter() - t0,
-                            "reason": f"the run could not go on: {e}"})
-            if on_step is not None:
-                on_step(st, None, None)
-            if progress is not None:
-                progress(len(st.rows))
-            continue
+            return "failed", None, _failed_row(V, v, f"the run could not go on: {e}", time.perf_counter() - t0)
         s = belt_io.belt_summary(sim, run, ref)
         row = {k: s.get(k) for k in ROW_KEYS if k in s}
-        row.update(direction=direction, V_over_U_c=v, wall_time_s=time.perf_counter() - t0)
-        st.rows.append(row)
-        rp = belt_io.radius_profile(sim, ref)
-        if rp is not None and s["periodic"]:
-            st.profiles.append({"direction": direction, "V_over_U_c": v, "pattern": s["pattern"],
-                                **{k: np.asarray(x).tolist() for k, x in rp.items()}})
-        st.state = sim.checkpoint()
-        if on_step is not None:
-            on_step(st, sim, run)
-        if progress is not None:
-            progress(len(st.rows))
-    return st
+        row.update(V_over_U_c=v, wall_time_s=time.perf_counter() - t0)
+        status = s.get("status", getattr(run, "status", None))
+        if status == "failed":
+            why = getattr(run, "reason", None) or s.get("reason") or "failed"
+            row.update(pattern="failed", periodic=False, status="failed", reason=f"the run could not go on: {why}")
+            return "failed", None, row
+        if status is not None:
+            row["status"] = status
+        if profiles and s["periodic"]:
+            rp = belt_io.radius_profile(sim, ref)
+            if rp is not None:
+                row["profile"] = {k: np.asarray(x).tolist() for k, x in rp.items()}
+        return s["pattern"], sim.checkpoint(), row
+
+    return run_at
+
+
+def journaled(run_at, folder: Path | None, meta: dict) -> Journal:
+    """``run_at`` with its outcomes and final states kept in ``folder`` (resumable; None: in memory only)."""
+    return Journal(folder, meta, run_at, save_state=lambda path, ck: belt_io.save_checkpoint(path, ck, {}),
+                   load_state=lambda path: belt_io.load_checkpoint(path)[0])
+
+
+def up_down(run_at, speeds, *, down: bool = True, tol: float | None = TOL, on_run=None) -> dict[str, RampResult]:
+    """The seed's ramp with the rod: up over ``speeds`` (increasing), then down from the top state.
+
+    The down ramp runs the same speeds below the top one, in decreasing order, the first from
+    the up ramp's final state; every change of pattern in either direction is refined to
+    ``tol`` (:func:`solver.studies.transitions.ramp`).
+    """
+    speeds = [float(v) for v in speeds]
+    out = {"up": ramp(run_at, speeds, direction="up", tol=tol, same=rod_same, usable=rod_usable, on_run=on_run)}
+    if down:
+        out["down"] = ramp(run_at, speeds[-2::-1], direction="down", start=out["up"].end, tol=tol, same=rod_same,
+                           usable=rod_usable, on_run=on_run)
+    return out
+
+
+def table_rows(ramps: dict[str, RampResult]) -> list[dict]:
+    """The runs of the ramps as table rows (:data:`ROW_KEYS`, ``kind`` grid or refine), in run order."""
+    rows = []
+    for d in ("up", "down"):
+        if d not in ramps:
+            continue
+        for r in ramps[d].runs:
+            row = {k: r.row.get(k) for k in ROW_KEYS}
+            row.update(direction=d, kind=r.kind, V_over_U_c=r.v, pattern=r.pattern)
+            rows.append(row)
+    return rows
+
+
+def profiles(ramps: dict[str, RampResult]) -> list[dict]:
+    """The time-averaged a(z) of every periodic run of the ramps (grid and refinement)."""
+    out = []
+    for d in ("up", "down"):
+        for r in ramps.get(d, RampResult(d)).runs:
+            if r.row.get("profile"):
+                out.append({"direction": d, "V_over_U_c": r.v, "pattern": r.pattern, **r.row["profile"]})
+    return out
 
 
 def intervals(rows: list[dict], direction: str) -> list:
-    """The rows of one direction as ``[pattern, v_lo, v_hi]`` runs in v (as ``gm_sweep``'s intervals.json)."""
+    """The grid rows of one direction as ``[pattern, v_lo, v_hi]`` runs in v (as ``gm_sweep``'s intervals.json).
+
+    Refinement rows (``kind`` refine) are left out: the intervals are the grid's, as the
+    model's sweeps on the same speeds; the located transitions are the ramp's own.
+    """
     from solver.gm.analysis import intervals as gm_intervals
 
     @dataclass
@@ -161,6 +175,7 @@ def intervals(rows: list[dict], direction: str) -> list:
         v: float
         pattern: str
 
+    rows = [r for r in rows if r.get("kind", "grid") == "grid"]
     recs = [_R(r["V_over_U_c"], r["pattern"]) for r in rows if r["direction"] == direction]
     if direction == "down":
         # the down sweep starts at the top speed, as gm_sweep's does: the last up row is its first
@@ -180,3 +195,71 @@ def radius_collapse(profiles: list[dict], a0: float) -> dict:
         key = p["pattern"]
         out[key] = max(out.get(key, 0.0), dev)
     return {"largest_relative_deviation": max(out.values()) if out else None, "by_pattern": out, "a0": a0}
+
+
+def write_profiles(path: Path, prof: list[dict]) -> list[str]:
+    """The radius profiles of a ramp as one table (direction, V_over_U_c, pattern, z, a_mean, a_steady_coiling)."""
+    from solver.framework.results import write_columns
+
+    if not prof:
+        return []
+    cols = {k: [] for k in ("direction", "V_over_U_c", "pattern", "z", "a_mean", "a_steady_coiling")}
+    for pr in prof:
+        n = len(pr["z"])
+        for k in ("direction", "V_over_U_c", "pattern"):
+            cols[k] += [pr[k]] * n
+        for k in ("z", "a_mean", "a_steady_coiling"):
+            cols[k] += list(pr[k])
+    write_columns(Path(path), {k: np.array(v, dtype=object) for k, v in cols.items()})
+    return [Path(path).name]
+
+
+def refinement_share(rows) -> float | None:
+    """The share of the runs' wall time spent on refinement runs."""
+    t = [(r["kind"], r.get("wall_time_s") or 0.0) for r in rows]
+    total = sum(w for _, w in t)
+    return sum(w for k, w in t if k == "refine") / total if total > 0 else None
+
+
+def gm_sweep_on(steps, down: bool) -> dict:
+    """The geometrical model (seed law) swept over the same speeds: intervals as gm_sweep's.
+
+    The model is defined for 0 <= v <= 1; above V = U_c the thread is straight (the model's
+    own limit), so speeds above 1 are recorded as ``straight`` without a sweep.
+    """
+    from types import SimpleNamespace
+
+    from solver.gm.analysis import intervals, sweep
+
+    def run(vs, start=None):
+        inside = [v for v in vs if v <= 1.0]
+        recs = sweep(inside, None, start) if inside else []
+        it = iter(recs)
+        out = [next(it) if v <= 1.0 else SimpleNamespace(v=v, pattern="straight", orbit=None) for v in vs]
+        return out, (recs[-1].orbit.u0 if recs and recs[-1].orbit is not None else None)
+
+    vu = [v for d, v in steps if d == "up"]
+    up, last = run(vu)
+    out = {"up": intervals(up), "down": []}
+    if down:
+        # from the top speed down, as gm_sweep (and the rod's down intervals) do
+        vd = [vu[-1]] + [v for d, v in steps if d == "down"]
+        dn, _ = run(vd, last)
+        out["down"] = intervals(dn[::-1])
+    return out
+
+
+def agreement(rows, gm) -> dict:
+    """Per direction: the speeds where the rod and the geometrical model name the same pattern."""
+    out = {}
+    for d in ("up", "down"):
+        same, n = 0, 0
+        for r in rows:
+            if r["direction"] != d:
+                continue
+            n += 1
+            v = r["V_over_U_c"]
+            g = [pat for pat, lo, hi in gm.get(d, []) if lo - 1e-9 <= v <= hi + 1e-9]
+            same += bool(g) and g[0] == r["pattern"]
+        out[d] = {"speeds": n, "same_pattern": same}
+    return out

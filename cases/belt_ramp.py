@@ -52,8 +52,9 @@ class BeltRampParams(BeltStepParams, BeltThreadParams):
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     dv: float = param(0.05, "belt-speed step, in U_c", range=Range(0, 1, True, False))
     wait_periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
-    refine_tol: float = param(0.025, "width in U_c to which each change of pattern is located by bisection "
-                              "(0: the grid's brackets)", range=Range(0, 1, False, False))
+    refine_tol: float = param(0.025, "error in U_c to which each change of pattern is located by bisection (its "
+                              "final bracket at most twice as wide; 0: the grid's brackets)",
+                              range=Range(0, 1, False, False))
     down: bool = param(True, "also ramp back down")
     plots: bool = param(True, "write the PNG pictures")
 

@@ -138,27 +138,3 @@ def plot_radius_collapse(folder: Path) -> Path | None:
                title=f"a(z) of every pattern, H={th['H']:.3g}"
                + (f"\nlargest deviation {100 * dev:.2g} %" if dev else ""))
     return save(fig, folder / "radius_collapse.png")
-
-
-def plot_phase_diagram(folder: Path) -> Path:
-    """``phase_diagram.png``: patterns in the (H, V) plane with U_c(H) dashed, and in the (H, V/U_c) plane."""
-    from postprocess.gm_plots import _color
-
-    folder, summ, d = load(folder, "phase_diagram.csv")
-    plt = pyplot()
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.6))
-    pats = list(dict.fromkeys(str(x) for x in d["pattern"]))
-    H = np.asarray(d["H"], dtype=float)
-    for pat in pats:
-        sel = np.array([str(x) == pat for x in d["pattern"]])
-        for ax, y in ((a1, d["V"]), (a2, d["V_over_U_c"])):
-            ax.scatter(H[sel], np.asarray(y, dtype=float)[sel], s=40, marker="s", color=_color(pat), label=pat)
-    Hs, idx = np.unique(H, return_index=True)
-    a1.plot(Hs, np.asarray(d["U_c"], dtype=float)[idx], "k--", lw=1.2, label="U_c(H)")
-    a2.axhline(1.0, color="k", ls="--", lw=1.2)
-    for b in summ.get("boundaries", {}).values():
-        a2.plot(b["H"], b["V_over_U_c"], "-", lw=0.8, color="0.4")
-    axes_style(a1, f"H  [{LEN}]", f"V  [{SPEED}]", legend=True, title="patterns in (H, V); U_c(H) dashed")
-    axes_style(a2, f"H  [{LEN}]", "V / U_c", title="the same in (H, V/U_c): boundaries (grey)")
-    a1.legend(fontsize=7, frameon=False)
-    return save(fig, folder / "phase_diagram.png")

@@ -84,8 +84,9 @@ CASES: dict[str, CasePictures] = {
     "belt_ramp": CasePictures(("ramp.csv", "gm_intervals.json"),
                               (("hysteresis.png", "belt_plots:plot_ramp"),
                                ("radius_collapse.png", "belt_plots:plot_radius_collapse"))),
-    "phase_diagram": CasePictures(("phase_diagram.csv", "summary:boundaries"),
-                                  (("phase_diagram.png", "belt_plots:plot_phase_diagram"),)),
+    "phase_diagram": CasePictures(("phase_diagram.csv", "boundaries.json"),
+                                  (("phase_diagram_V.png", "phase_plots:plot_phase_V"),
+                                   ("phase_diagram_V_over_Uc.png", "phase_plots:plot_phase_scaled"))),
 }
 
 

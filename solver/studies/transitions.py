@@ -3,8 +3,8 @@
 The seed's protocol: the control parameter v (the belt speed V/U_c) is stepped along a
 grid, each run starting from the final state of the previous one. Where two consecutive
 grid speeds give different patterns, the transition between them is located by bisection
-to ``tol`` (the final bracket is at most ``tol`` wide; the transition is reported at its
-middle, so to within ``tol / 2``), each bisection run starting from the state on the side
+to ``tol``: the final bracket is at most ``2 tol`` wide and the transition is reported at
+its middle, so that it lies within ``tol`` of the reported value. Each bisection run starting from the state on the side
 the ramp comes from: for an up ramp the state at the lower end of the bracket, for a down
 ramp the state at the upper end. When the middle run gives the pattern of that side, it
 becomes the new near end (and its state the state the next bisection run starts from);
@@ -40,7 +40,8 @@ from typing import Any
 #: the outcome of one run: (pattern, state to go on from (None: none), row to record)
 RunAt = Callable[[float, Any], tuple[str, Any, dict]]
 
-#: the default tolerance on a located transition: the width of the final bracket, in v
+#: the default tolerance on a located transition (in v): the largest distance from the reported
+#: value (the middle of the final bracket) to either end of that bracket
 TOL = 0.025
 
 
@@ -70,7 +71,7 @@ class Transition:
         from_pattern: the pattern the ramp leaves.
         to_pattern: the pattern it goes into.
         lo, hi: the bracket (lo < hi): the last speed of one pattern and the first of the other.
-        resolved: the bracket is at most the tolerance wide.
+        resolved: the bracket is at most twice the tolerance wide.
         reason: why an unresolved bracket was not narrowed further.
         runs: bisection runs spent on it.
     """
@@ -144,7 +145,7 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
         run_at: the system (module docstring).
         near: the last point of the near pattern; its state starts the bisection runs.
         far: the first point of the other pattern (its state is not used).
-        tol: the largest width of a final bracket.
+        tol: the largest half-width of a final bracket (the error of the located transition).
         direction: recorded in the transitions and runs.
         same: whether two outcomes name the same pattern.
         usable: whether an outcome can bracket a transition.
@@ -159,7 +160,7 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
 
     def go(a: Point, b: Point, depth: int) -> None:
         n = 0
-        while abs(b.v - a.v) > tol * (1 + 1e-9):
+        while abs(b.v - a.v) > 2 * tol * (1 + 1e-9):
             m = 0.5 * (a.v + b.v)
             pat, st, row = run_at(m, a.state)
             r = Run("refine", direction, m, pat, row)
@@ -251,10 +252,10 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
 
 
 def bisection_runs(width: float, tol: float) -> int:
-    """Bisection runs needed to bring a bracket of ``width`` down to ``tol`` (with no window in it)."""
-    if not tol or width <= tol:
+    """Bisection runs needed to bring a bracket of ``width`` down to ``2 tol`` (with no window in it)."""
+    if not tol or width <= 2 * tol * (1 + 1e-9):
         return 0
-    return int(math.ceil(math.log2(width / tol) - 1e-9))
+    return int(math.ceil(math.log2(width / (2 * tol)) - 1e-9))
 
 
 # ---------------------------------------------------------------------------------------

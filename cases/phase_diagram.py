@@ -106,7 +106,7 @@ def run(p: PhaseDiagramParams, ctx: registry.RunContext) -> dict:
     write_csv(out / "phase_diagram.csv", list(phase.COLUMNS), [[r.get(c) for c in phase.COLUMNS] for r in rows])
     bnd = phase.boundaries(heights, p.refine_tol or None)
     write_json(out / "boundaries.json", bnd)
-    cost_ = phase.timing(heights, sweep)
+    cost_ = phase.timing(sweep)
     summary = {"params": params, "heights": [float(h) for h in Hs],
                "speeds_over_U_c": phase.speeds(p.v_min, p.v_max, p.v_points),
                "U_c": {phase.height_key(h["H"]): h["U_c"] for h in heights}, "boundaries": bnd,

@@ -119,7 +119,7 @@ def boundaries(heights: list[dict], tol: float | None = None) -> dict:
                 del e["repeats"]
             lst.append(e)
         lst.sort(key=lambda e: (e["mean"] if e["mean"] is not None else
-                                np.mean([u["lo"] for u in e["unresolved"].values()] or [math.inf])))
+                                np.mean([0.5 * (u["lo"] + u["hi"]) for u in e["unresolved"].values()] or [math.inf])))
         out[d] = lst
     out["hysteresis"] = hysteresis(out["up"], out["down"])
     return {"up": out["up"], "down": out["down"], "hysteresis": out["hysteresis"], "tolerance": tol}
@@ -145,14 +145,28 @@ def hysteresis(up: list[dict], down: list[dict]) -> list[dict]:
     return out
 
 
-def timing(heights: list[dict], sweep) -> dict:
-    """Costs: points per minute, the share of run time spent at transitions, the load balance."""
-    rows = [r for h in heights for r in h["rows"]]
+def timing(sweep) -> dict:
+    """Costs of a diagram's sweep: points per minute, the share of run time spent at transitions, the load balance.
+
+    ``points_per_minute`` counts the runs computed in this invocation (not those of heights
+    resumed whole, nor the runs of a height replayed from its journal) over its wall time.
+    """
+    rows, new, replayed, resumed = [], 0, 0, 0
+    for o in sweep.outcomes:
+        if o.error is not None:
+            continue
+        h = o.result
+        rows += h["rows"]
+        if o.resumed:
+            resumed += h["runs"]
+        else:
+            new += h["runs"] - h.get("replayed", 0)
+            replayed += h.get("replayed", 0)
     wall = [(r["kind"], r.get("wall_time_s") or 0.0) for r in rows]
     total = sum(w for _, w in wall)
-    new = sum(h["runs"] - h.get("replayed", 0) for h in heights)
     return {"points": len(rows), "grid_points": sum(k == "grid" for k, _ in wall),
             "refinement_points": sum(k == "refine" for k, _ in wall), "points_computed_now": new,
+            "replayed_runs": replayed, "resumed_runs": resumed,
             "points_per_minute": 60.0 * new / max(sweep.wall_time_s, 1e-9),
             "run_time_s": total, "transition_time_share": sum(w for k, w in wall if k == "refine") / total
             if total > 0 else None, "load_balance": sweep.load_balance()}

@@ -97,6 +97,29 @@ def test_transitions_and_the_absent_rod_column():
     assert all(r["v_rod"] == "absent (no --ramp)" and r["v_table"] == "not run (no --kappa-fit)" for r in rows)
 
 
+def test_refined_rod_transitions_replace_the_midpoints(tmp_path):
+    """A belt_ramp folder with transitions.json: the rod's column gives the located values."""
+    from solver.studies.gm_check import read_ramp, table_rows
+    ramp = _ramp_folder(tmp_path / "ramp")
+    write_json(ramp / "transitions.json", {"up": [
+        {"from": "translated_coiling", "to": "alternating_loops", "V_over_U_c": 0.3275, "lo": 0.32, "hi": 0.335,
+         "resolved": True}], "down": [
+        {"from": "alternating_loops", "to": "translated_coiling", "V_over_U_c": 0.2712, "lo": 0.26, "hi": 0.2825,
+         "resolved": True}], "tolerance": 0.025})
+    rp = read_ramp(str(ramp))
+    assert [(t["direction"], t["name"], t["after"], t["before"]) for t in rp["transitions"]] == [
+        ("up", "translated_coiling -> alternating_loops", 0.32, 0.335),
+        ("down", "alternating_loops -> translated_coiling", 0.2825, 0.26)]
+    rows = table_rows({"seed": {"intervals": {"up": [], "down": []}},
+                       "rod": {"intervals": rp["intervals"], "transitions": rp["transitions"]}})
+    got = {(r["direction"], r["name"]): r["v_rod"] for r in rows}
+    assert got == {("up", "translated_coiling -> alternating_loops"): 0.3275,
+                   ("down", "alternating_loops -> translated_coiling"): 0.2712}
+    (ramp / "transitions.json").write_text("{not json")
+    with pytest.raises(ParameterError, match="transitions.json"):
+        read_ramp(str(ramp))
+
+
 @pytest.mark.slow
 def test_table_of_the_seed_law_reproduces_the_thresholds_to_its_interpolation_error(tmp_path):
     """kappa_fit of exact b = 0.715 runs: the fitted b gives the same thresholds, the table within 3e-5.

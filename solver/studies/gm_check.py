@@ -6,10 +6,12 @@ Sources of pattern thresholds in v = V/U_c, side by side:
   the seed's law with the b of a ``kappa_fit`` folder, and that folder's tabulated law
   (:func:`read_kappa_fit`). Each gets the bifurcation diagram and the quasi-static sweeps up
   and down of ``gm_bifurcation`` and ``gm_sweep`` (:func:`gm_source`).
-* ``rod``: the pattern intervals of a ``belt_ramp`` folder (:func:`read_ramp`).
+* ``rod``: the pattern intervals of a ``belt_ramp`` folder (:func:`read_ramp`), and its
+  transitions located by bisection (``transitions.json``) when the folder has them.
 
 :func:`transitions` places a pattern change half-way between the last value of one
-pattern and the first of the next; :func:`table_rows` lines up the transitions and the
+pattern and the first of the next (the rod's refined transitions are used as located
+instead: :func:`refined_transitions`); :func:`table_rows` lines up the transitions and the
 bifurcations of every source; :func:`compare` runs it all.
 """
 from __future__ import annotations
@@ -85,8 +87,33 @@ def read_ramp(folder: str) -> dict:
     if not ok:
         raise ParameterError(f"--ramp {folder}: intervals.json must be {{\"up\": [[pattern, v_lo, v_hi], ...], "
                              "\"down\": [...]}} with v_lo <= v_hi")
-    return dict(intervals={k: [[e[0], float(e[1]), float(e[2])] for e in iv[k]] for k in ("up", "down")},
-                H=_H_of(summ), folder=str(folder))
+    out = dict(intervals={k: [[e[0], float(e[1]), float(e[2])] for e in iv[k]] for k in ("up", "down")},
+               H=_H_of(summ), folder=str(folder))
+    tr = Path(folder) / "transitions.json"
+    if tr.is_file():
+        try:
+            out["transitions"] = refined_transitions(json.loads(tr.read_text()))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise ParameterError(f"--ramp {folder}: transitions.json is not readable ({e})") from None
+    return out
+
+
+def refined_transitions(tr: dict) -> list[dict]:
+    """The located transitions of a belt_ramp's ``transitions.json`` as :func:`transitions` rows.
+
+    ``v`` is the located value (the middle of the final bracket); ``after`` and ``before`` are
+    the bracket's ends in sweep order; an unresolved bracket is kept, its name marked.
+    """
+    out = []
+    for d in ("up", "down"):
+        seen: dict = {}
+        for t in tr.get(d, []):
+            name = f"{t['from']} -> {t['to']}"
+            k = seen[name] = seen.get(name, 0) + 1
+            after, before = (t["lo"], t["hi"]) if d == "up" else (t["hi"], t["lo"])
+            out.append(dict(direction=d, name=name if k == 1 else f"{name} #{k}", v=float(t["V_over_U_c"]),
+                            after=float(after), before=float(before), resolved=bool(t["resolved"])))
+    return out
 
 
 def inputs(kappa_fit: str | None, ramp: str | None,
@@ -154,7 +181,8 @@ def table_rows(sources: dict) -> list[dict]:
     for key, src in sources.items():
         if "intervals" not in src:
             continue
-        items = [("transition", t) for t in transitions(src["intervals"])]
+        found = src["transitions"] if src.get("transitions") is not None else transitions(src["intervals"])
+        items = [("transition", t) for t in found]
         items += [("bifurcation", b) for b in bifurcation_rows(src.get("bifurcations", []))]
         for kind, it in items:
             row = rows.setdefault((kind, it["direction"], it["name"]),
@@ -204,6 +232,6 @@ def compare(kf: dict | None, rp: dict | None, points: int, h: float,
         sources["fitted"].update(b=kf["b"], b_uncertainty=kf["b_uncertainty"], folder=kf["folder"])
         sources["table"].update(table=kf["table"], folder=kf["folder"])
     if rp is not None:
-        sources["rod"] = dict(intervals=rp["intervals"], folder=rp["folder"])
+        sources["rod"] = dict(intervals=rp["intervals"], folder=rp["folder"], transitions=rp.get("transitions"))
     notes = {k: ABSENT[k] for k in SOURCES if k not in sources}
     return sources, notes, table_rows(sources)

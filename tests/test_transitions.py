@@ -202,3 +202,35 @@ def test_journal_resumes_to_the_same_result(tmp_path):
     j2 = Journal(tmp_path / "j", {"case": "other"}, other, save_state=save, load_state=load, state_ext="txt")
     ramp(j2, GRID[:3], direction="up")
     assert j2.replayed == 0 and len(other.starts) == 3
+
+
+class Slow:
+    """A -> B at v_up; within 0.06 of v_up a run does not settle at once (not_periodic) but does when continued."""
+
+    def __init__(self, v_up=0.5):
+        self.v_up = v_up
+
+    def __call__(self, v, state):
+        if isinstance(state, tuple):          # continued at the same speed: settles
+            return state[1], state[1], {}
+        s = state or "A"
+        new = "B" if v >= self.v_up else s
+        if abs(v - self.v_up) < 0.06:
+            return "not_periodic", ("pending", new), {}
+        return new, new, {}
+
+
+def test_a_slow_run_is_continued_at_its_speed():
+    usable = lambda p: p != "not_periodic"      # noqa: E731
+    plain = ramp(Slow(), GRID, direction="up", tol=TOL, usable=usable)
+    (t,) = plain.transitions
+    assert not t.resolved and "not_periodic" in t.reason
+    ext = ramp(Slow(), GRID, direction="up", tol=TOL, usable=usable, extend=1)
+    (t,) = ext.transitions
+    assert t.resolved and abs(t.v - 0.5) <= TOL
+    cont = [r for r in ext.runs if r.attempt == 1]
+    assert cont and all(r.pattern in ("A", "B") for r in cont)
+    # every not_periodic run was followed by its continuation at the same speed
+    for a, b in zip(ext.runs[:-1], ext.runs[1:]):
+        if a.pattern == "not_periodic":
+            assert b.attempt == a.attempt + 1 and b.v == a.v and b.kind == a.kind

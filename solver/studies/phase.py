@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 #: the columns of phase_diagram.csv
-COLUMNS = ("H", "U_c", "Omega_c", "R_c", "V", "V_over_U_c", "direction", "kind", "pattern", "frequency_over_Omega_c",
-           "wavelength", "amplitude_over_R_c", "touchdowns", "touchdowns_per_period", "status", "retries",
-           "wall_time_s", "worker", "reason")
+COLUMNS = ("H", "U_c", "Omega_c", "R_c", "V", "V_over_U_c", "direction", "kind", "attempt", "pattern",
+           "frequency_over_Omega_c", "wavelength", "amplitude_over_R_c", "touchdowns", "touchdowns_per_period",
+           "status", "retries", "wall_time_s", "worker", "reason")
 
 
 def height_key(H: float) -> str:

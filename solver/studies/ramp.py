@@ -30,9 +30,9 @@ from solver.rod.scenes import belt_io
 from solver.studies.transitions import TOL, Journal, RampResult, ramp
 
 #: the columns of a ramp's table (ramp.csv, and the rows of phase_diagram.csv)
-ROW_KEYS = ("direction", "kind", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c", "wavelength",
-            "amplitude_over_R_c", "period", "U_contact_mean_over_U_c", "touchdowns", "touchdowns_per_period",
-            "retries", "status", "simulated_time", "steps", "wall_time_s", "reason")
+ROW_KEYS = ("direction", "kind", "attempt", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c",
+            "wavelength", "amplitude_over_R_c", "period", "U_contact_mean_over_U_c", "touchdowns",
+            "touchdowns_per_period", "retries", "status", "simulated_time", "steps", "wall_time_s", "reason")
 
 
 def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[tuple[str, float]]:
@@ -124,18 +124,21 @@ def journaled(run_at, folder: Path | None, meta: dict) -> Journal:
                    load_state=lambda path: belt_io.load_checkpoint(path)[0])
 
 
-def up_down(run_at, speeds, *, down: bool = True, tol: float | None = TOL, on_run=None) -> dict[str, RampResult]:
+def up_down(run_at, speeds, *, down: bool = True, tol: float | None = TOL, on_run=None,
+            extend: int = 1) -> dict[str, RampResult]:
     """The seed's ramp with the rod: up over ``speeds`` (increasing), then down from the top state.
 
     The down ramp runs the same speeds below the top one, in decreasing order, the first from
     the up ramp's final state; every change of pattern in either direction is refined to
-    ``tol`` (:func:`solver.studies.transitions.ramp`).
+    ``tol`` (:func:`solver.studies.transitions.ramp`). A ``not_periodic`` run (a slow transient
+    near a threshold: the meanders' amplitude near V = U_c) is continued at its speed from
+    its own final state ``extend`` times (each as long again) before it counts as such.
     """
     speeds = [float(v) for v in speeds]
-    out = {"up": ramp(run_at, speeds, direction="up", tol=tol, same=rod_same, usable=rod_usable, on_run=on_run)}
+    kw = dict(tol=tol, same=rod_same, usable=rod_usable, on_run=on_run, extend=extend)
+    out = {"up": ramp(run_at, speeds, direction="up", **kw)}
     if down:
-        out["down"] = ramp(run_at, speeds[-2::-1], direction="down", start=out["up"].end, tol=tol, same=rod_same,
-                           usable=rod_usable, on_run=on_run)
+        out["down"] = ramp(run_at, speeds[-2::-1], direction="down", start=out["up"].end, **kw)
     return out
 
 
@@ -147,7 +150,7 @@ def table_rows(ramps: dict[str, RampResult]) -> list[dict]:
             continue
         for r in ramps[d].runs:
             row = {k: r.row.get(k) for k in ROW_KEYS}
-            row.update(direction=d, kind=r.kind, V_over_U_c=r.v, pattern=r.pattern)
+            row.update(direction=d, kind=r.kind, attempt=r.attempt, V_over_U_c=r.v, pattern=r.pattern)
             rows.append(row)
     return rows
 
@@ -175,7 +178,12 @@ def intervals(rows: list[dict], direction: str) -> list:
         v: float
         pattern: str
 
-    rows = [r for r in rows if r.get("kind", "grid") == "grid"]
+    last: dict = {}
+    for r in rows:
+        # a speed continued at itself (attempt 1, 2, ...): its last attempt is its outcome
+        if r.get("kind", "grid") == "grid":
+            last[(r["direction"], r["V_over_U_c"])] = r
+    rows = list(last.values())
     recs = [_R(r["V_over_U_c"], r["pattern"]) for r in rows if r["direction"] == direction]
     if direction == "down":
         # the down sweep starts at the top speed, as gm_sweep's does: the last up row is its first

@@ -104,13 +104,31 @@ class Transition:
 
 @dataclass
 class Run:
-    """One run of a ramp as recorded: grid or refinement, its speed, pattern and row."""
+    """One run of a ramp as recorded: grid or refinement, its speed, pattern and row.
+
+    ``attempt`` 0 is the run at a new speed; 1, 2, ... continue it at the same speed from
+    its own final state (``extend``), and the last attempt is the speed's outcome.
+    """
 
     kind: str
     direction: str
     v: float
     pattern: str
     row: dict
+    attempt: int = 0
+
+
+def _attempts(run_at: RunAt, v: float, state, kind: str, direction: str, usable, extend: int, record):
+    """Run at v from ``state``; an unusable outcome that gave a state is continued up to ``extend`` times."""
+    pat, st, row = run_at(v, state)
+    record(Run(kind, direction, v, pat, row, 0))
+    k = 0
+    while not usable(pat) and st is not None and k < extend:
+        k += 1
+        pat, st2, row = run_at(v, st)
+        record(Run(kind, direction, v, pat, row, k))
+        st = st2 if st2 is not None else st
+    return pat, st, row
 
 
 @dataclass
@@ -138,7 +156,8 @@ class RampResult:
 
 def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, direction: str = "up",
            same: Callable[[str, str], bool] = _eq, usable: Callable[[str], bool] = _always,
-           on_run: Callable[[Run], None] | None = None, max_depth: int = 8) -> tuple[list[Transition], list[Run]]:
+           on_run: Callable[[Run], None] | None = None, max_depth: int = 8,
+           extend: int = 0) -> tuple[list[Transition], list[Run]]:
     """Locate the transitions between ``near`` (the side the ramp comes from, with its state) and ``far``.
 
     Args:
@@ -151,6 +170,8 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
         usable: whether an outcome can bracket a transition.
         on_run: called with each bisection run as it ends.
         max_depth: how many windows within windows are followed.
+        extend: how many times an unusable outcome that gave a state is continued at the same
+            speed from that state (a slow transient near a threshold) before it stops the bisection.
 
     Returns:
         (the transitions in ramp order, the bisection runs in the order they were run).
@@ -158,16 +179,18 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
     runs: list[Run] = []
     out: list[Transition] = []
 
+    def record(r: Run) -> None:
+        runs.append(r)
+        if on_run is not None:
+            on_run(r)
+
     def go(a: Point, b: Point, depth: int) -> None:
         n = 0
         while abs(b.v - a.v) > 2 * tol * (1 + 1e-9):
             m = 0.5 * (a.v + b.v)
-            pat, st, row = run_at(m, a.state)
-            r = Run("refine", direction, m, pat, row)
-            runs.append(r)
-            n += 1
-            if on_run is not None:
-                on_run(r)
+            k0 = len(runs)
+            pat, st, _ = _attempts(run_at, m, a.state, "refine", direction, usable, extend, record)
+            n += len(runs) - k0
             if not usable(pat):
                 out.append(_transition(direction, a, b, False, f"{pat} at v = {m:.6g}", n))
                 return
@@ -201,7 +224,8 @@ def _transition(direction: str, a: Point, b: Point, resolved: bool, reason: str,
 
 def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point | None = None,
          tol: float | None = TOL, same: Callable[[str, str], bool] = _eq,
-         usable: Callable[[str], bool] = _always, on_run: Callable[[Run], None] | None = None) -> RampResult:
+         usable: Callable[[str], bool] = _always, on_run: Callable[[Run], None] | None = None,
+         extend: int = 0) -> RampResult:
     """A quasi-static ramp over ``speeds`` (in ramp order), each change of pattern refined to ``tol``.
 
     Args:
@@ -212,7 +236,7 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
             last), compared with the first speed; None: the first speed from the standard start.
         tol: the tolerance of the refinement (None or 0: no refinement, the brackets are
             the grid's).
-        same, usable: as in :func:`refine`.
+        same, usable, extend: as in :func:`refine` (grid runs are extended the same way).
         on_run: called with every run (grid and refinement) as it ends.
 
     Returns:
@@ -228,8 +252,7 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
             on_run(r)
 
     for v in speeds:
-        pat, st, row = run_at(float(v), state)
-        record(Run("grid", direction, float(v), pat, row))
+        pat, st, _ = _attempts(run_at, float(v), state, "grid", direction, usable, extend, record)
         if st is not None:
             state = st
         if not usable(pat):
@@ -238,13 +261,13 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
         if prev is not None and not same(prev.pattern, pat):
             if tol:
                 found, _ = refine(run_at, prev, here, tol=tol, direction=direction, same=same, usable=usable,
-                                  on_run=record)
+                                  on_run=record, extend=extend)
             else:
                 found = [_transition(direction, prev, here, abs(here.v - prev.v) <= 1e-12, "not refined", 0)]
             res.transitions += found
         prev = here
     if res.runs:
-        last = res.grid[-1]
+        last = res.grid[-1]      # the last attempt at the last grid speed
         res.end = Point(last.v, last.pattern, state)
     else:
         res.end = start

@@ -87,6 +87,9 @@ CASES: dict[str, CasePictures] = {
     "phase_diagram": CasePictures(("phase_diagram.csv", "boundaries.json"),
                                   (("phase_diagram_V.png", "phase_plots:plot_phase_V"),
                                    ("phase_diagram_V_over_Uc.png", "phase_plots:plot_phase_scaled"))),
+    "path": CasePictures(("trace.csv", "path.csv", "summary:corners"),
+                         (("path.png", "path_plots:plot_path"), ("path.svg", "path_plots:plot_path_svg"),
+                          ("laying.gif", "path_plots:plot_animation"))),
 }
 
 

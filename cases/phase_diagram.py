@@ -81,13 +81,15 @@ def run(p: PhaseDiagramParams, ctx: registry.RunContext) -> dict:
     from postprocess import plot_folder
     from solver.framework.results import write_csv, write_json
     from solver.studies import phase
+    from solver.studies.ramp import scene_version
 
     Hs = np.linspace(p.H_min, p.H_max, p.H_points) if p.H_points > 1 else np.array([p.H_min])
     params = as_dict(p)
     fn = functools.partial(phase.compute_height, params_type=PhaseDiagramParams, params=params,
                            petsc_options=ctx.petsc_options, resume_dir=ctx.resume_dir)
     sweep = parallel.run_items(fn, [float(h) for h in Hs], workers=p.workers, resume_dir=ctx.resume_dir,
-                               fingerprint={"params": params, "petsc": ctx.petsc_options},
+                               fingerprint={"params": params, "petsc": ctx.petsc_options,
+                                            "scene": scene_version()},
                                catch=(SolveError, ValueError), progress=ctx.progress, desc="phase_diagram")
     if sweep is None:
         return {}

@@ -118,8 +118,32 @@ def belt_run_at(ref: belt_io.CoilReference, *, options, wait_periods: float, ram
     return run_at
 
 
+def scene_version() -> str:
+    """A hash of the belt scene's source (the scene, its driver, the residual, the time stepper).
+
+    Part of every ramp's journal identity: a resume folder written by another version of the
+    scene (whose states may not even load) is not replayed.
+    """
+    import hashlib
+
+    import solver.numerics.timestepping as ts
+    import solver.rod.quasistatic as qs
+    import solver.rod.scenes.belt as scene
+
+    root = Path(scene.__file__).parent
+    files = sorted(root.glob("*.py")) if root.name == "belt" else [Path(scene.__file__)]
+    h = hashlib.sha1()
+    for f in [*files, Path(belt_io.__file__), Path(qs.__file__), Path(ts.__file__)]:
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def journaled(run_at, folder: Path | None, meta: dict) -> Journal:
-    """``run_at`` with its outcomes and final states kept in ``folder`` (resumable; None: in memory only)."""
+    """``run_at`` with its outcomes and final states kept in ``folder`` (resumable; None: in memory only).
+
+    The journal's identity is ``meta`` and :func:`scene_version`.
+    """
+    meta = {**meta, "scene": scene_version()}
     return Journal(folder, meta, run_at, save_state=lambda path, ck: belt_io.save_checkpoint(path, ck, {}),
                    load_state=lambda path: belt_io.load_checkpoint(path)[0])
 

@@ -147,6 +147,9 @@ def test_a_failed_run_leaves_the_transition_unresolved_with_its_bracket():
     assert t.lo == pytest.approx(GRID[4]) and t.hi == pytest.approx(GRID[6])
     # the ramp went on from the last good state: the run after the failure started from A
     assert sysm.calls[6] == (pytest.approx(GRID[6]), "A")
+    # the bracket's middle is the failed grid speed, from the same state: not run again
+    assert "run before" in t.reason and len(sysm.calls) == len(up.runs)
+    assert sum(1 for v, _ in sysm.calls if abs(v - GRID[5]) < 1e-9) == 1
 
 
 def test_equivalent_patterns_are_not_refined():

@@ -157,7 +157,7 @@ class RampResult:
 def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, direction: str = "up",
            same: Callable[[str, str], bool] = _eq, usable: Callable[[str], bool] = _always,
            on_run: Callable[[Run], None] | None = None, max_depth: int = 8,
-           extend: int = 0) -> tuple[list[Transition], list[Run]]:
+           extend: int = 0, known: dict | None = None) -> tuple[list[Transition], list[Run]]:
     """Locate the transitions between ``near`` (the side the ramp comes from, with its state) and ``far``.
 
     Args:
@@ -172,6 +172,9 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
         max_depth: how many windows within windows are followed.
         extend: how many times an unusable outcome that gave a state is continued at the same
             speed from that state (a slow transient near a threshold) before it stops the bisection.
+        known: unusable outcomes already run, ``{(round(v, 9), id(start state)): pattern}``:
+            a bisection run that would repeat one (the same speed from the same state, e.g. a
+            failed grid speed in the middle of its bracket) is not run again.
 
     Returns:
         (the transitions in ramp order, the bisection runs in the order they were run).
@@ -188,6 +191,10 @@ def refine(run_at: RunAt, near: Point, far: Point, *, tol: float = TOL, directio
         n = 0
         while abs(b.v - a.v) > 2 * tol * (1 + 1e-9):
             m = 0.5 * (a.v + b.v)
+            seen = (known or {}).get((round(m, 9), id(a.state)))
+            if seen is not None:
+                out.append(_transition(direction, a, b, False, f"{seen} at v = {m:.6g} (run before)", n))
+                return
             k0 = len(runs)
             pat, st, _ = _attempts(run_at, m, a.state, "refine", direction, usable, extend, record)
             n += len(runs) - k0
@@ -251,8 +258,12 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
         if on_run is not None:
             on_run(r)
 
+    known: dict = {}
     for v in speeds:
+        start_id = id(state)
         pat, st, _ = _attempts(run_at, float(v), state, "grid", direction, usable, extend, record)
+        if not usable(pat):
+            known[(round(float(v), 9), start_id)] = pat
         if st is not None:
             state = st
         if not usable(pat):
@@ -261,7 +272,7 @@ def ramp(run_at: RunAt, speeds: Sequence[float], *, direction: str, start: Point
         if prev is not None and not same(prev.pattern, pat):
             if tol:
                 found, _ = refine(run_at, prev, here, tol=tol, direction=direction, same=same, usable=usable,
-                                  on_run=record, extend=extend)
+                                  on_run=record, extend=extend, known=known)
             else:
                 found = [_transition(direction, prev, here, abs(here.v - prev.v) <= 1e-12, "not refined", 0)]
             res.transitions += found

@@ -119,11 +119,12 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
     prof = R.profiles(ramps)
     files += R.write_profiles(out / "radius_profiles.csv", prof)
     write_json(out / "params.json", params)
-    grid = [r for r in rows if r["kind"] == "grid"]
+    grid = R.grid_outcomes(rows)
     n_new = len(rows) - journal.replayed
     summary = dict(intervals=iv, transitions=tr, gm_intervals=gm, agreement_with_gm=R.agreement(grid, gm),
                    radius_collapse=R.radius_collapse(prof, th.a0), U_c=ref.U_c, Omega_c=ref.Omega_c, R_c=ref.R_c,
-                   T_c=ref.T_c, steps=len(grid), refinement_runs=len(rows) - len(grid), resumed_steps=journal.replayed,
+                   T_c=ref.T_c, steps=len(grid), refinement_runs=sum(r["kind"] == "refine" for r in rows),
+                   continued_runs=sum(r["attempt"] > 0 for r in rows), resumed_steps=journal.replayed,
                    failed=[r["V_over_U_c"] for r in rows if r["pattern"] == "failed"],
                    not_periodic=[r["V_over_U_c"] for r in rows if r["pattern"] == "not_periodic"],
                    wall_time_s=wall, wall_time_per_step_s=wall / max(n_new, 1),
@@ -135,8 +136,8 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
 
 
 def _report(s: dict, rows) -> None:
-    print(f"belt ramp: {s['steps']} speeds and {s['refinement_runs']} refinement runs ({s['resumed_steps']} "
-          f"resumed), U_c = {s['U_c']:.6g}, {s['wall_time_s']:.1f} s")
+    print(f"belt ramp: {s['steps']} speeds, {s['refinement_runs']} refinement runs, {s['continued_runs']} continued "
+          f"({s['resumed_steps']} resumed), U_c = {s['U_c']:.6g}, {s['wall_time_s']:.1f} s")
     for r in rows:
         f = r.get("frequency_over_Omega_c")
         print(f"  {r['direction']:4s} {'' if r['kind'] == 'grid' else '(refine) '}v = {r['V_over_U_c']:.4f}  "

@@ -189,6 +189,15 @@ def profiles(ramps: dict[str, RampResult]) -> list[dict]:
     return out
 
 
+def grid_outcomes(rows: list[dict]) -> list[dict]:
+    """The outcome of each grid speed, in ramp order: its last attempt (a speed continued at itself)."""
+    last: dict = {}
+    for r in rows:
+        if r.get("kind", "grid") == "grid":
+            last[(r["direction"], r["V_over_U_c"])] = r
+    return list(last.values())
+
+
 def intervals(rows: list[dict], direction: str) -> list:
     """The grid rows of one direction as ``[pattern, v_lo, v_hi]`` runs in v (as ``gm_sweep``'s intervals.json).
 
@@ -202,12 +211,7 @@ def intervals(rows: list[dict], direction: str) -> list:
         v: float
         pattern: str
 
-    last: dict = {}
-    for r in rows:
-        # a speed continued at itself (attempt 1, 2, ...): its last attempt is its outcome
-        if r.get("kind", "grid") == "grid":
-            last[(r["direction"], r["V_over_U_c"])] = r
-    rows = list(last.values())
+    rows = grid_outcomes(rows)
     recs = [_R(r["V_over_U_c"], r["pattern"]) for r in rows if r["direction"] == direction]
     if direction == "down":
         # the down sweep starts at the top speed, as gm_sweep's does: the last up row is its first

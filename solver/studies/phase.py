@@ -25,7 +25,7 @@ import numpy as np
 #: the columns of phase_diagram.csv
 COLUMNS = ("H", "U_c", "Omega_c", "R_c", "V", "V_over_U_c", "direction", "kind", "attempt", "pattern",
            "frequency_over_Omega_c", "wavelength", "amplitude_over_R_c", "touchdowns", "touchdowns_per_period",
-           "status", "retries", "wall_time_s", "worker", "reason")
+           "status", "retries", "wall_time_s", "cpu_time_s", "worker", "reason")
 
 
 def height_key(H: float) -> str:
@@ -163,10 +163,15 @@ def timing(sweep) -> dict:
             new += h["runs"] - h.get("replayed", 0)
             replayed += h.get("replayed", 0)
     wall = [(r["kind"], r.get("wall_time_s") or 0.0) for r in rows]
-    total = sum(w for _, w in wall)
+    cpu = [(r["kind"], r["cpu_time_s"]) for r in rows if r.get("cpu_time_s") is not None]
+    total, total_cpu = sum(w for _, w in wall), sum(c for _, c in cpu)
     return {"points": len(rows), "grid_points": sum(k == "grid" for k, _ in wall),
             "refinement_points": sum(k == "refine" for k, _ in wall), "points_computed_now": new,
             "replayed_runs": replayed, "resumed_runs": resumed,
             "points_per_minute": 60.0 * new / max(sweep.wall_time_s, 1e-9),
             "run_time_s": total, "transition_time_share": sum(w for k, w in wall if k == "refine") / total
-            if total > 0 else None, "load_balance": sweep.load_balance()}
+            if total > 0 else None,
+            # CPU time: what the runs cost on their own (the wall time counts the other jobs of a shared machine)
+            "run_cpu_time_s": total_cpu, "cpu_s_per_point": total_cpu / len(cpu) if cpu else None,
+            "transition_cpu_share": sum(c for k, c in cpu if k == "refine") / total_cpu if total_cpu > 0 else None,
+            "load_balance": sweep.load_balance()}

@@ -32,7 +32,8 @@ from solver.studies.transitions import TOL, Journal, RampResult, ramp
 #: the columns of a ramp's table (ramp.csv, and the rows of phase_diagram.csv)
 ROW_KEYS = ("direction", "kind", "attempt", "V", "V_over_U_c", "pattern", "periodic", "frequency_over_Omega_c",
             "wavelength", "amplitude_over_R_c", "period", "U_contact_mean_over_U_c", "touchdowns",
-            "touchdowns_per_period", "retries", "status", "simulated_time", "steps", "wall_time_s", "reason")
+            "touchdowns_per_period", "retries", "status", "simulated_time", "steps", "wall_time_s", "cpu_time_s",
+            "reason")
 
 
 def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[tuple[str, float]]:
@@ -57,10 +58,10 @@ def rod_usable(pattern: str) -> bool:
     return pattern not in ("failed", "not_periodic")
 
 
-def _failed_row(V: float, v: float, reason: str, wall: float) -> dict:
+def _failed_row(V: float, v: float, reason: str, wall: float, cpu: float) -> dict:
     row = {k: None for k in ROW_KEYS}
     row.update(V=V, V_over_U_c=v, pattern="failed", periodic=False, status="failed", wall_time_s=wall,
-               reason=reason)
+               cpu_time_s=cpu, reason=reason)
     return row
 
 
@@ -88,7 +89,7 @@ def belt_run_at(ref: belt_io.CoilReference, *, options, wait_periods: float, ram
 
     def run_at(v: float, state):
         V = v * ref.U_c
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             if state is None:
                 sim, run = belt_io.run_belt(ref, V, options=options, start="coiling", perturbation=perturbation,
@@ -98,10 +99,12 @@ def belt_run_at(ref: belt_io.CoilReference, *, options, wait_periods: float, ram
                                             perturbation=perturbation, ramp=ramp_periods,
                                             t_max=wait_periods * ref.T_c, petsc_options=petsc_options)
         except SolveError as e:
-            return "failed", None, _failed_row(V, v, f"the run could not go on: {e}", time.perf_counter() - t0)
+            return "failed", None, _failed_row(V, v, f"the run could not go on: {e}", time.perf_counter() - t0,
+                                               time.process_time() - c0)
         s = belt_io.belt_summary(sim, run, ref)
         row = {k: s.get(k) for k in ROW_KEYS if k in s}
-        row.update(V_over_U_c=v, wall_time_s=time.perf_counter() - t0)
+        # the CPU time of this process: what the run costs on a machine shared with other jobs
+        row.update(V_over_U_c=v, wall_time_s=time.perf_counter() - t0, cpu_time_s=time.process_time() - c0)
         status = s.get("status", getattr(run, "status", None))
         if status == "failed":
             why = getattr(run, "reason", None) or s.get("reason") or "failed"

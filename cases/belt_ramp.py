@@ -55,6 +55,9 @@ class BeltRampParams(BeltStepParams, BeltThreadParams):
     refine_tol: float = param(0.025, "error in U_c to which each change of pattern is located by bisection (its "
                               "final bracket at most twice as wide; 0: the grid's brackets)",
                               range=Range(0, 1, False, False))
+    fine_window: tuple[float, ...] = param((), "lo,hi: on the way up, also the speeds lo, lo + --fine-dv, ..., hi "
+                                           "(a finer look at a window)", range=Range(0, 3, False, False))
+    fine_dv: float = param(0.01, "belt-speed step inside --fine-window, in U_c", range=Range(0, 1, True, False))
     down: bool = param(True, "also ramp back down")
     plots: bool = param(True, "write the PNG pictures")
 
@@ -65,17 +68,20 @@ def check(p: BeltRampParams) -> None:
     if not p.v_max > p.v_min:
         raise ParameterError(f"--v-max must exceed --v-min, got {p.v_max} and {p.v_min}")
     from solver.studies.ramp import schedule
+    if p.fine_window and len(p.fine_window) != 2:
+        raise ParameterError(f"--fine-window: give lo,hi, got {p.fine_window}")
     try:
-        schedule(p.v_min, p.v_max, p.dv, p.down)
+        schedule(p.v_min, p.v_max, p.dv, p.down, tuple(p.fine_window) or None, p.fine_dv)
     except ValueError as e:
-        raise ParameterError(f"--dv: {e}") from None
+        raise ParameterError(f"--dv, --fine-window: {e}") from None
 
 
 def cost(p: BeltRampParams) -> float:
     """Rough run time [s]: about 3 s per speed at 24 P3 cells (a pattern measured in about 15 periods)."""
     from solver.studies.ramp import schedule
     from solver.studies.transitions import bisection_runs
-    n = len(schedule(p.v_min, p.v_max, p.dv, p.down)) + 8 * bisection_runs(p.dv, p.refine_tol)
+    n = len(schedule(p.v_min, p.v_max, p.dv, p.down, tuple(p.fine_window) or None, p.fine_dv)) \
+        + 8 * bisection_runs(p.dv, p.refine_tol)
     return 5.0 + 3.0 * n * p.cells * p.degree / 72 * min(p.wait_periods, 15.0) / 15.0
 
 
@@ -91,7 +97,7 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
 
     th, record = thread_from(p)
     ref = belt_io.prepare(th, disc_from(p), ctx.petsc_options)
-    steps = R.schedule(p.v_min, p.v_max, p.dv, p.down)
+    steps = R.schedule(p.v_min, p.v_max, p.dv, p.down, tuple(p.fine_window) or None, p.fine_dv)
     params = {**as_dict(p), **record}
     meta = {"case": "belt_ramp", "params": {k: v for k, v in params.items() if k != "plots"}}
     run_at = R.belt_run_at(ref, options=BeltOptions(tol=p.tol, order=p.order, measure_periods=p.measure_periods),
@@ -101,7 +107,8 @@ def run(p: BeltRampParams, ctx: registry.RunContext) -> dict:
     bar = tqdm(total=len(steps), disable=not ctx.progress, desc="belt_ramp", unit="speed")
     t0 = time.perf_counter()
     try:
-        ramps = R.up_down(journal, [v for d, v in steps if d == "up"], down=p.down, tol=p.refine_tol or None,
+        ramps = R.up_down(journal, [v for d, v in steps if d == "up"], tol=p.refine_tol or None,
+                          down=[v for d, v in steps if d == "down"] if p.down else False,
                           on_run=lambda r: bar.update(r.kind == "grid"))
     finally:
         bar.close()

@@ -19,7 +19,9 @@ hold the sweep.
 """
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,13 +38,26 @@ ROW_KEYS = ("direction", "kind", "attempt", "V", "V_over_U_c", "pattern", "perio
             "reason")
 
 
-def schedule(v_min: float, v_max: float, dv: float, down: bool = True) -> list[tuple[str, float]]:
-    """(direction, V/U_c) from v_min up to v_max in steps dv, then (``down``) back to v_min."""
+def schedule(v_min: float, v_max: float, dv: float, down: bool = True, window: tuple[float, float] | None = None,
+             fine_dv: float | None = None) -> list[tuple[str, float]]:
+    """(direction, V/U_c) from v_min up to v_max in steps dv, then (``down``) back to v_min.
+
+    With ``window`` (lo, hi) and ``fine_dv``, the way up also runs the speeds lo, lo + fine_dv,
+    ..., hi in between (a finer look at a window, e.g. the W-pattern, which the seed finds
+    only on the way up); the way down keeps the steps dv.
+    """
     n = int(round((v_max - v_min) / dv))
     if n < 1 or abs(v_min + n * dv - v_max) > 1e-9 * max(1.0, v_max):
         raise ValueError(f"the range {v_min}..{v_max} is not a whole number of steps {dv}")
     # rounded to 12 digits: 0.1 * 3 is 0.3, as the user wrote it
-    up = [("up", round(v_min + k * dv, 12)) for k in range(n + 1)]
+    ups = [round(v_min + k * dv, 12) for k in range(n + 1)]
+    if window is not None and fine_dv:
+        lo, hi = window
+        if not v_min <= lo < hi <= v_max:
+            raise ValueError(f"the fine window {lo}..{hi} must lie in {v_min}..{v_max}")
+        m = int(math.floor((hi - lo) / fine_dv + 1e-9))
+        ups = sorted({*ups, *(round(lo + k * fine_dv, 12) for k in range(m + 1))})
+    up = [("up", v) for v in ups]
     dn = [("down", round(v_min + k * dv, 12)) for k in range(n - 1, -1, -1)] if down else []
     return up + dn
 
@@ -151,21 +166,24 @@ def journaled(run_at, folder: Path | None, meta: dict) -> Journal:
                    load_state=lambda path: belt_io.load_checkpoint(path)[0])
 
 
-def up_down(run_at, speeds, *, down: bool = True, tol: float | None = TOL, on_run=None,
+def up_down(run_at, speeds, *, down: bool | Sequence[float] = True, tol: float | None = TOL, on_run=None,
             extend: int = 1) -> dict[str, RampResult]:
     """The seed's ramp with the rod: up over ``speeds`` (increasing), then down from the top state.
 
-    The down ramp runs the same speeds below the top one, in decreasing order, the first from
-    the up ramp's final state; every change of pattern in either direction is refined to
-    ``tol`` (:func:`solver.studies.transitions.ramp`). A ``not_periodic`` run (a slow transient
+    The down ramp runs the same speeds below the top one (or the speeds ``down``, when it is a
+    list), in decreasing order, the first from the up ramp's final state; every change of
+    pattern in either direction is refined to ``tol`` (:func:`solver.studies.transitions.ramp`). A ``not_periodic`` run (a slow transient
     near a threshold: the meanders' amplitude near V = U_c) is continued at its speed from
     its own final state ``extend`` times (each as long again) before it counts as such.
     """
     speeds = [float(v) for v in speeds]
     kw = dict(tol=tol, same=rod_same, usable=rod_usable, on_run=on_run, extend=extend)
     out = {"up": ramp(run_at, speeds, direction="up", **kw)}
-    if down:
+    if down is True:
         out["down"] = ramp(run_at, speeds[-2::-1], direction="down", start=out["up"].end, **kw)
+    elif down:
+        out["down"] = ramp(run_at, sorted((float(v) for v in down), reverse=True), direction="down",
+                           start=out["up"].end, **kw)
     return out
 
 

@@ -252,3 +252,12 @@ def test_phase_diagram_resumes_and_runs_under_mpi(tmp_path):
         f1 = np.array([float(x) if x not in ("", "None") else np.nan for x in d1[col]])
         f2 = np.array([float(x) if x not in ("", "None") else np.nan for x in d2[col]])
         assert np.allclose(f1, f2, rtol=1e-8, equal_nan=True), col
+
+
+def test_schedule_with_a_fine_window_on_the_way_up():
+    s = schedule(0.0, 1.0, 0.25, True, (0.5, 0.6), 0.025)
+    up = [v for d, v in s if d == "up"]
+    assert up == pytest.approx([0.0, 0.25, 0.5, 0.525, 0.55, 0.575, 0.6, 0.75, 1.0])
+    assert [v for d, v in s if d == "down"] == pytest.approx([0.75, 0.5, 0.25, 0.0])
+    with pytest.raises(ValueError):
+        schedule(0.0, 1.0, 0.25, True, (0.9, 1.1), 0.025)

@@ -172,9 +172,10 @@ def up_down(run_at, speeds, *, down: bool | Sequence[float] = True, tol: float |
 
     The down ramp runs the same speeds below the top one (or the speeds ``down``, when it is a
     list), in decreasing order, the first from the up ramp's final state; every change of
-    pattern in either direction is refined to ``tol`` (:func:`solver.studies.transitions.ramp`). A ``not_periodic`` run (a slow transient
-    near a threshold: the meanders' amplitude near V = U_c) is continued at its speed from
-    its own final state ``extend`` times (each as long again) before it counts as such.
+    pattern in either direction is refined to ``tol`` (:func:`solver.studies.transitions.ramp`).
+    A ``not_periodic`` run (a slow transient near a threshold: the meanders' amplitude near
+    V = U_c) is continued at its speed from its own final state ``extend`` times (each as
+    long again) before it counts as such.
     """
     speeds = [float(v) for v in speeds]
     kw = dict(tol=tol, same=rod_same, usable=rod_usable, on_run=on_run, extend=extend)

@@ -104,6 +104,20 @@ def test_a_trace_that_cannot_serve_is_reported_not_fatal(exact, tmp_path):
     assert abs(fit.fit.b - 0.715) < 1e-9
 
 
+def test_a_contact_event_recorded_twice_at_one_instant_is_read_once(exact, tmp_path):
+    """The scene records the contact before and after a cut at the same time: the record after it is kept."""
+    from solver.studies.kappa import fit_folders
+    twice = tmp_path / "twice"
+    shutil.copytree(exact[0][0], twice)
+    c = read_csv(twice / "contact.csv")
+    k = len(c["t"]) // 2
+    dup = {key: np.insert(np.asarray(v), k, np.asarray(v)[k]) for key, v in c.items()}
+    dup["kappa"][k] = 99.0          # the record before the event: dropped
+    write_columns(twice / "contact.csv", dup)
+    fit = fit_folders([twice, *exact[0][1:]])
+    assert abs(fit.fit.b - 0.715) < 1e-9
+
+
 # ---------------------------------------------------------------------------------------
 # bad input
 
@@ -123,6 +137,10 @@ def _break(paths, how, tmp_path):
         c = read_csv(bad / "contact.csv")
         c.pop("kappa")
         write_columns(bad / "contact.csv", c)
+    elif how == "backwards":
+        c = read_csv(bad / "contact.csv")
+        c["t"][5], c["t"][6] = c["t"][6], c["t"][5]
+        write_columns(bad / "contact.csv", c)
     elif how == "late":
         s = json.loads((bad / "summary.json").read_text())
         s["measure_from"] = 1e6
@@ -139,6 +157,7 @@ def _break(paths, how, tmp_path):
     ("foreign", "holds results of case gm_orbit, not belt"),
     ("no_summary", "no summary.json"),
     ("no_column", "contact.csv has no column kappa"),
+    ("backwards", "contact.csv times must not decrease"),
     ("late", "need at least 20"),
     ("no_R_c", "has no 'R_c'"),
 ])

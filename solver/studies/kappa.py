@@ -592,8 +592,12 @@ def read_belt_run(folder) -> BeltRun:
     if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in thread.values()):
         raise ValueError(f"{where}: summary.json params must give H, a0 and U0, got {thread}")
     c = _columns(folder / "contact.csv", CONTACT_COLUMNS, where)
-    if np.any(np.diff(c["t"]) <= 0):
-        raise ValueError(f"{where}: contact.csv times must increase strictly")
+    if np.any(np.diff(c["t"]) < 0):
+        raise ValueError(f"{where}: contact.csv times must not decrease")
+    # a contact event (a touchdown's cut, a roll) records the contact before and after it at
+    # the same instant: the record after it is the one the run goes on from
+    keep = np.append(np.diff(c["t"]) > 0, True)
+    c = {k: v[keep] for k, v in c.items()}
     if np.any(c["r"] < 0):
         raise ValueError(f"{where}: contact.csv has r < 0")
     n = int(np.sum(c["t"] >= t0))

@@ -62,7 +62,19 @@ class PathParams(ThreadParams, DiscParams, LawParams):
     rapid: float | None = param(None, "speed of G0 (rapid) moves; G0 is refused without it", "m/s",
                                 range=POSITIVE, optional=True)
     ignore_z: bool = param(False, "skip the file's Z words: every move at --H-si/--H (Z as a printer's layer height)")
-    model: str = param("gm", "the laying model: gm (the geometrical model with a moving substrate)", choices=("gm",))
+    model: str = param("gm", "the laying model: gm (the geometrical model with a moving substrate) or rod (the FE "
+                       "rod of belt, its substrate following the path; one fall height per run)", choices=("gm", "rod"))
+    tol: float = param(1e-5, "--model rod: relative local error tolerance of the time steps (as belt's)",
+                       range=Range(1e-10, 1e-2, False, False))
+    order: int = param(3, "--model rod: BDF order", range=Range(1, 5, False, False))
+    ramp: float | None = param(None, "--model rod: start-up ramp from rest, in coiling periods (default belt's, "
+                               "max(1, 2 V/U_c) for the first move)", range=Range(0, 100, True, False), optional=True)
+    corners: str = param("blend", "--model rod: how a velocity jump (corner, feed change) is gone through: blend "
+                         "(C2, over --blend) or jump (a consistent restart)", choices=("blend", "jump"))
+    blend: float = param(0.05, "--model rod: the C2 blend of a velocity jump, in coiling periods (a printer's "
+                         "acceleration limit)", range=Range(0, 10, True, False))
+    perturbation: float = param(1e-3, "--model rod: size of the start's perturbation of the coil, in R_c",
+                                range=Range(0, 0.1, False, False))
     nu: float | None = param(1e-2, "kinematic viscosity (sets the SI scales; SI thread input must give it)",
                              "m^2/s", range=POSITIVE, optional=True)
     frames: int = param(36, "frames of the laying animation (laying.gif, 12 per second)",
@@ -72,7 +84,7 @@ class PathParams(ThreadParams, DiscParams, LawParams):
 
 def check(p: PathParams) -> None:
     """One tool path (file or spec) that can be read; the thread as in ``stitch``; --rapid/--ignore-z with a file."""
-    from solver.studies.toolpath.run import check_heights, read_path
+    from solver.studies.toolpath.run import check_heights, check_rod, read_path
     g = given(p)
     exclusive(p, "gcode", "path", why="one tool path per run")
     if p.gcode is None and not p.path:
@@ -80,7 +92,9 @@ def check(p: PathParams) -> None:
     for name in ("rapid", "ignore_z"):
         if name in g and p.gcode is None:
             raise ParameterError(f"--{name.replace('_', '-')} is used only with --gcode")
-    check_heights(p, read_path(p))
+    tp = read_path(p)
+    check_heights(p, tp)
+    check_rod(p, tp)
 
 
 def cost(p: PathParams) -> float:

@@ -40,7 +40,7 @@ import numpy as np
 from solver.studies.toolpath.geometry import ToolPath, corners
 
 #: laying models by name: "module:function" taking (path, setup) and returning a Laid
-MODELS = {"gm": "solver.studies.toolpath.gm_laying:lay_gm"}
+MODELS = {"gm": "solver.studies.toolpath.gm_laying:lay_gm", "rod": "solver.studies.toolpath.rod_laying:lay_rod"}
 
 #: the settling tolerance of the definitions above (a fraction of the steady width)
 SETTLE_FRACTION = 0.05
@@ -60,6 +60,7 @@ class Setup:
         h: the GM's RK4 step (arc length, R_c).
         coils: coils already solved, by height (m, rounded): shared between runs.
         orbits: the GM's refined belt orbits (:class:`solver.gm.path.OrbitCache` by law and step).
+        rods: the rod's steady coils (:class:`solver.rod.scenes.belt_io.CoilReference`) by height.
     """
 
     thread: object
@@ -71,6 +72,7 @@ class Setup:
     h: float = 0.01
     coils: dict = field(default_factory=dict)
     orbits: dict = field(default_factory=dict)
+    rods: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -112,6 +114,9 @@ class Laid:
         segment: (n,) the move each row belongs to.
         warnings: the model's remarks.
         timings: wall times of its parts, s.
+        radius: (n,) the laid thread's radius, m (None: the model has none).
+        record: the model's own summary items (``summary.json``'s entry named after the model).
+        write: writes the model's own files into a results folder, returns their names (or None).
     """
 
     segments: list
@@ -122,6 +127,9 @@ class Laid:
     segment: np.ndarray
     warnings: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    radius: np.ndarray | None = None
+    record: dict | None = None
+    write: object = None
 
 
 def model_function(name: str):
@@ -157,12 +165,19 @@ def lay(path: ToolPath, setup: Setup, model: str = "gm", **kw) -> dict:
     Returns:
         dict with ``segments`` and ``corners`` (lists of JSON-ready records), ``coils``,
         ``laid_length_si``, ``path_length_si``, ``duration_si``, ``U_c_si`` (the first move's),
-        ``steps`` (the model's time steps, if it counts them), ``warnings``, ``timings`` and
-        ``laid`` (the :class:`Laid` itself, for the tables). Other keyword arguments go
-        to the model (e.g. ``u0``, the GM's start state).
+        ``steps`` (the model's time steps, if it counts them), ``warnings``, ``timings``,
+        the model's own record under its name (if it has one) and ``laid`` (the
+        :class:`Laid` itself, for the tables). Other keyword arguments go to the model (e.g.
+        ``u0``, the GM's start state; ``rod``, the rod's options).
     """
     t0 = time.perf_counter()
     laid = model_function(model)(path, setup, **kw)
+    return measure(path, setup, laid, model, t0)
+
+
+def measure(path: ToolPath, setup: Setup, laid: Laid, model: str, t0: float | None = None) -> dict:
+    """The records of :func:`lay` from what a model laid (``t0``: when the laying started, for its wall time)."""
+    t0 = time.perf_counter() if t0 is None else t0
     sc = setup.scales
     segs = []
     for i, (mv, sl, c) in enumerate(zip(path.moves, laid.segments, laid.coils)):
@@ -198,11 +213,15 @@ def lay(path: ToolPath, setup: Setup, model: str = "gm", **kw) -> dict:
     timings = dict(laid.timings)
     steps = timings.pop("rk4_steps", None)
     timings["total"] = time.perf_counter() - t0
-    return {"segments": segs, "corners": crn, "coils": [c.si(sc) for c in _distinct(laid.coils)],
-            "U_c_si": laid.coils[0].U_c * sc.speed, "R_c_si": laid.coils[0].R_c * sc.length,
-            "laid_length_si": float(sum(s["laid_length_si"] for s in segs)),
-            "path_length_si": path.length, "duration_si": path.duration, "steps": steps,
-            "warnings": warnings, "timings": timings, "laid": laid}
+    out = {"segments": segs, "corners": crn, "coils": [c.si(sc) for c in _distinct(laid.coils)],
+           "U_c_si": laid.coils[0].U_c * sc.speed, "R_c_si": laid.coils[0].R_c * sc.length,
+           "laid_length_si": float(sum(s["laid_length_si"] for s in segs if s["laid_length_si"] is not None)),
+           "path_length_si": path.length, "duration_si": path.duration, "steps": steps,
+           "warnings": warnings, "timings": timings, "laid": laid}
+    if laid.record is not None:
+        out[model] = laid.record
+        out["steps"] = laid.record.get("steps", steps)
+    return out
 
 
 def _distinct(coils):

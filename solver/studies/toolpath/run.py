@@ -72,7 +72,7 @@ def run_path(p, ctx) -> tuple[dict, dict]:
     t0 = time.perf_counter()
     tp = read_path(p)
     setup, record = setup_of(p, ctx, tp)
-    res = lay(tp, setup, p.model)
+    res = lay(tp, setup, p.model, **model_options(p, ctx))
     laid = res.pop("laid")
     warnings = res.pop("warnings")
     g = given(p)
@@ -80,12 +80,48 @@ def run_path(p, ctx) -> tuple[dict, dict]:
         flag = "--H-si" if "H_si" in g else "--H"
         warnings.append(f"{flag} was not used: the file sets the fall height (Z) before its first move")
     write_tables(ctx.out, laid, res["segments"])
+    files = ["summary.json", "params.json", "segments.csv", "trace.csv", "path.csv"]
+    if laid.write is not None:
+        files += laid.write(ctx.out)
     timings = res.pop("timings")
     summary = {"model": p.model, "source": tp.source, "moves": len(tp.moves), **res,
                "wall_time_s": {**timings, "total": time.perf_counter() - t0},
-               "params": {**as_dict(p), **record}, "law": setup.law.describe(), "warnings": warnings,
-               "files": ["summary.json", "params.json", "segments.csv", "trace.csv", "path.csv"]}
+               "params": {**as_dict(p), **record}, "warnings": warnings, "files": files}
+    if p.model == "gm":
+        summary["law"] = setup.law.describe()
+    rod = summary.get("rod")
+    if rod is not None and rod["status"] == "failed":
+        summary.update(status="failed", reason=rod["reason"])
     return summary, record
+
+
+def model_options(p, ctx) -> dict:
+    """The laying model's own options: the rod's settings and progress bar (none for the GM)."""
+    if p.model != "rod":
+        return {}
+    from solver.studies.toolpath.rod_laying import RodOptions
+    return {"rod": RodOptions(tol=p.tol, order=p.order, ramp=p.ramp, blend=p.blend, corners=p.corners,
+                              perturbation=p.perturbation), "progress": bool(ctx.progress)}
+
+
+def check_rod(p, tp) -> None:
+    """The rod lays at one fall height per run: a Z change is refused, naming its line.
+
+    Raises:
+        ParameterError: ``line N: ...`` at the first move whose height differs from the first move's.
+    """
+    if p.model != "rod":
+        return
+    from solver.framework.units import Scales
+    q = thread_params(p, tp)
+    default = q.H_si if si_given(q) else q.H * Scales(q.nu, q.g).length
+    hs = tp.heights(default)
+    for mv, h in zip(tp.moves, hs):
+        if abs(h - hs[0]) > 1e-12 * hs[0]:
+            where = f"line {mv.line}: " if mv.line else ""
+            raise ParameterError(f"{where}a change of the fall height (Z = {1e3 * h:.4g} mm after {1e3 * hs[0]:.4g} "
+                                 "mm): --model rod lays at one height per run (the belt scene's nozzle is fixed); "
+                                 "use --model gm, or --ignore-z")
 
 
 def write_tables(folder, laid, segs) -> None:
@@ -95,12 +131,15 @@ def write_tables(folder, laid, segs) -> None:
     n = laid.t.size
     stride = max(1, math.ceil(n / MAX_ROWS))
     rows = np.unique(np.concatenate([np.arange(0, n, stride), [n - 1]]))
-    write_columns(folder / "trace.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.trace[rows, 0],
-                                         "y_mm": 1e3 * laid.trace[rows, 1], "segment": laid.segment[rows]})
+    cols = {"t_s": laid.t[rows], "x_mm": 1e3 * laid.trace[rows, 0], "y_mm": 1e3 * laid.trace[rows, 1],
+            "segment": laid.segment[rows]}
+    if laid.radius is not None:
+        cols["a_mm"] = 1e3 * laid.radius[rows]
+    write_columns(folder / "trace.csv", cols)
     write_columns(folder / "path.csv", {"t_s": laid.t[rows], "x_mm": 1e3 * laid.nozzle[rows, 0],
                                         "y_mm": 1e3 * laid.nozzle[rows, 1], "segment": laid.segment[rows]})
     keys = ("index", "line", "kind", "length_si", "speed_si", "height_si", "U_c_si", "R_c_si", "V_over_U_c",
-            "pattern", "settled", "period_si", "wavelength_si", "width_si", "settle_si")
+            "pattern", "settled", "period_si", "wavelength_si", "width_si", "settle_si", "laid_length_si")
     write_columns(folder / "segments.csv", {k: [np.nan if s[k] is None else s[k] for s in segs] for k in keys})
 
 

@@ -88,7 +88,8 @@ CASES: dict[str, CasePictures] = {
                                   (("phase_diagram.png", "belt_plots:plot_phase_diagram"),)),
     "path": CasePictures(("trace.csv", "path.csv", "summary:corners"),
                          (("path.png", "path_plots:plot_path"), ("path.svg", "path_plots:plot_path_svg"),
-                          ("laying.gif", "path_plots:plot_animation"))),
+                          ("laying.gif", "path_plots:plot_animation")),
+                         ("laying3d.gif",)),
 }
 
 

@@ -263,7 +263,7 @@ def _tick_labels(cam, size, p0, p1, lo, hi, out, tick_len, u):
     return None
 
 
-def axes_layout(cam: Camera, box, size, titles=("x", "y", "z")) -> Axes:
+def axes_layout(cam: Camera, box, size, titles=("x", "y", "z"), unit: str = LEN) -> Axes:
     """Axis lines on three edges of ``box``, round ticks, their labels and the axes' titles.
 
     The ticks are spaced so that their labels never touch (an axis too short on the screen
@@ -301,7 +301,7 @@ def axes_layout(cam: Camera, box, size, titles=("x", "y", "z")) -> Axes:
             ticks.append((j, lab))
         angle = math.degrees(math.atan2(-along[1], along[0])) % 180
         angle = angle - 180 if angle > 120 else angle     # read from left to right, or upwards
-        text = f"{titles[j]} [{LEN}]"
+        text = f"{titles[j]} [{unit}]"
         head = Label(0, 0, text, *text_size(text, AXIS_PT), rotation=angle, size=AXIS_PT)
         ex, ey = head.extent()
         off = max(lab.reach(q0, normal) for _, lab in labs) + 5 + abs(normal[0]) * ex + abs(normal[1]) * ey
@@ -314,7 +314,7 @@ def axes_layout(cam: Camera, box, size, titles=("x", "y", "z")) -> Axes:
     return Axes(segments, kept)
 
 
-def frame(cam: Camera, box, size, margin: float = 10.0, rounds: int = 8) -> Axes:
+def frame(cam: Camera, box, size, margin: float = 10.0, rounds: int = 8, unit: str = LEN) -> Axes:
     """Pan and zoom so that ``box`` and its axis labels fill the image of ``size``; returns the axes.
 
     The geometry scales with the zoom and the texts beside it do not, so this is iterated.
@@ -327,7 +327,7 @@ def frame(cam: Camera, box, size, margin: float = 10.0, rounds: int = 8) -> Axes
     xy = cam.project(pts)
     cam.half *= max(np.ptp(xy[:, 0]) / (2 * W / H), 0.5 * np.ptp(xy[:, 1])) / 0.8
     for _ in range(rounds):
-        axes = axes_layout(cam, box, size)
+        axes = axes_layout(cam, box, size, unit=unit)
         q = cam.pixels(pts, size)
         x0, x1, y0, y1 = q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max()
         gx, gy = x1 - x0, y1 - y0
@@ -340,7 +340,7 @@ def frame(cam: Camera, box, size, margin: float = 10.0, rounds: int = 8) -> Axes
         cam.half /= f
         if abs(f - 1) < 0.01:
             break
-    axes = axes_layout(cam, box, size)
+    axes = axes_layout(cam, box, size, unit=unit)
     axes.labels = [lab for lab in axes.labels if inside_image(lab, size)]
     return axes
 
@@ -383,7 +383,7 @@ def plan_panel(scene, region, view: str, height_px: int | None = PANEL_PX, width
     k = exaggeration(scene.radius, float(np.max(np.ptp(np.asarray(box).reshape(3, 2), axis=1))))
     # the floor of the axes is the plane's surface, on which the laid thread (of radius k a) lies
     box[4] = min(box[4], -k * (scene.laid_radius if scene.laid is not None else float(scene.radius[-1])))
-    axes = frame(cam, box, size)
+    axes = frame(cam, box, size, unit=getattr(scene, "unit", LEN))
     return Panel(box, cam, k, size, axes)
 
 

@@ -22,7 +22,9 @@ does not cost the others; None when the folder lacks the optional input of that 
   the lab frame by ``summary.json["belt_travel"]``), ``contact.csv`` (the contact orbit,
   for the close-up) and ``summary.json``; ``laying.gif`` (:func:`laying`: the last coiling
   periods of the run, from ``thread.xdmf`` + ``thread.h5``, ``trace.csv`` and
-  ``contact.csv``; skipped for a folder without ``thread.xdmf``).
+  ``contact.csv``; skipped for a folder without ``thread.xdmf``);
+* ``path`` (``--model rod``): ``laying3d.gif``, the hanging thread as the nozzle follows the
+  path (:mod:`postprocess.path_scenes`; skipped for a folder without ``thread.xdmf``, the GM's).
 """
 from __future__ import annotations
 
@@ -64,6 +66,7 @@ class Scene:
         close_up: the region of the close-up of the contact, drawn beside the whole; None: none.
         close_up_view: the close-up's camera.
         close_up_only: draw the close-up alone.
+        unit: the lengths' unit on the axes (the package's, or "mm" for a tool path's).
     """
 
     title: str
@@ -83,6 +86,7 @@ class Scene:
     close_up_title: str = "close-up at the contact"
     close_up_view: str = "closeup"
     close_up_only: bool = False
+    unit: str = LEN
 
 
 def _size(region) -> float:
@@ -371,4 +375,10 @@ def laying(folder: Path, most: int = 48) -> Animation:
         (lo, hi), bool(lo > 0 and hi > 30 * lo), nozzle_radius=float(prof["a"][0]), T_c=T_c)
 
 
-BUILDERS = {"steady_coiling": steady_coiling, "dragged_thread": dragged_thread, "belt": belt}
+def path(folder: Path) -> dict:
+    """``laying3d.gif`` of a ``path --model rod`` folder (:mod:`postprocess.path_scenes`)."""
+    from postprocess.path_scenes import path_scenes
+    return path_scenes(folder)
+
+
+BUILDERS = {"steady_coiling": steady_coiling, "dragged_thread": dragged_thread, "belt": belt, "path": path}

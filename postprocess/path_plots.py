@@ -152,3 +152,63 @@ def plot_animation(folder: Path) -> Path:
         if tmp.exists():
             tmp.unlink()
     return out
+
+
+def plot_corner_comparison(rows: list, path: Path) -> Path:
+    """Corners of the rod beside the GM's (``path_rod_corners.png`` of bench/bench_rod_path.py).
+
+    Per speed: overshoot and settling against the incoming stitch's phase (both senses), and the
+    laid thread at the corners that overshoot most and least (left turns), lengths in R_c from
+    the corner.
+
+    Args:
+        rows: per speed, a record with ``v``, ``runs`` (the rod's corner records), ``gm`` (the GM's
+            ``runs``, lengths in R_c) and ``_traces`` (``rod_max``, ``rod_min``, ``gm_max``, ``gm_min``:
+            ``xy`` arrays in R_c from the corner, ``phase``, ``overshoot``).
+    """
+    plt = pyplot()
+    fig, axes = plt.subplots(len(rows), 3, figsize=(15, 4.6 * len(rows)), squeeze=False)
+    for r, (a1, a2, a3) in zip(rows, axes):
+        for who, runs, key, scale, mk in (("rod", r["runs"], "overshoot_over_R_c", 1.0, "o"),
+                                          ("GM", r.get("gm", {}).get("runs", []), "overshoot_si", 1.0, "s")):
+            for sense, col in (("left", "C0"), ("right", "C3")):
+                xs = sorted((x["phase"], x[key], x["settle_over_R_c" if who == "rod" else "settle_si"])
+                            for x in runs if x["sense"] == sense)
+                if not xs:
+                    continue
+                ph = [x[0] for x in xs]
+                a1.plot(ph, [np.nan if x[1] is None else x[1] * scale for x in xs], mk + ("-" if who == "rod" else ":"),
+                        color=col, mfc="none" if who == "GM" else col, label=f"{who}, {sense} turn")
+                a2.plot(ph, [np.nan if x[2] is None else x[2] for x in xs], mk + ("-" if who == "rod" else ":"),
+                        color=col, mfc="none" if who == "GM" else col, label=f"{who}, {sense} turn")
+        a1.set_title(f"90 degree corner at v = {r['v']} U_c: overshoot (rod: {r['pattern_in']}, wavelength "
+                     f"{r['wavelength_R_c']:.3g} R_c)", fontsize=9)
+        a1.set_xlabel("phase of the incoming stitch at the corner")
+        a1.set_ylabel("overshoot / R_c")
+        a2.set_title("settling distance after the corner", fontsize=9)
+        a2.set_xlabel("phase of the incoming stitch at the corner")
+        a2.set_ylabel("settle / R_c")
+        for a in (a1, a2):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7)
+        tr = r.get("_traces", {})
+        span = 1.5 * max(3.0, r["wavelength_R_c"])
+        a3.plot([-2 * span, 0, 0], [0, 0, 2 * span], "k--", lw=0.7, label="tool path")
+        for tag, col, lab in (("rod_max", "C3", "rod, most"), ("rod_min", "C0", "rod, least"),
+                              ("gm_max", "#e6a0a0", "GM, most"), ("gm_min", "#9ec3e6", "GM, least")):
+            if tag not in tr:
+                continue
+            xy = np.asarray(tr[tag]["xy"])
+            near = (np.abs(xy[:, 0]) < 2 * span) & (np.abs(xy[:, 1]) < 2 * span)
+            q = np.where(near[:, None], xy, np.nan)
+            ov = tr[tag]["overshoot"]
+            a3.plot(q[:, 0], q[:, 1], color=col, lw=0.9 if tag.startswith("rod") else 0.7,
+                    label=f"{lab} overshoot (phase {tr[tag]['phase']:.3g}, {ov:.3g} R_c)")
+        a3.set_xlim(-span, 0.6 * span)
+        a3.set_ylim(-0.6 * span, span)
+        a3.set_aspect("equal")
+        a3.grid(alpha=0.3)
+        a3.legend(fontsize=7, loc="lower right")
+        a3.set_title("laid thread at left turns (lengths in R_c from the corner)", fontsize=9)
+    fig.tight_layout()
+    return save(fig, Path(path), "the FE rod (--model rod) against the geometrical model at 90 degree corners")

@@ -124,7 +124,7 @@ def _unit_setup(law, h):
 
 
 def corner(v: float, turn_deg: float, phase: float, sense: int = 1, law: CurvatureLaw | None = None,
-           h: float = 0.01, periods_in: int = 6, periods_out: int = 40, setup=None) -> dict:
+           h: float = 0.01, periods_in: int = 6, periods_out: int = 40, setup=None, keep_trace: bool = False) -> dict:
     """A corner between two straight moves at speed v, turning at ``phase`` of the incoming stitch.
 
     The incoming move heads along +x, starting on the periodic orbit the straight move
@@ -136,7 +136,8 @@ def corner(v: float, turn_deg: float, phase: float, sense: int = 1, law: Curvatu
 
     Returns:
         the corner record of :func:`solver.studies.toolpath.laying.corner_records` (lengths
-        in R_c), with both moves' patterns and settling.
+        in R_c), with both moves' patterns and settling (and, with ``keep_trace``, the laid
+        thread ``trace`` and the corner's position ``corner_xy``).
     """
     from solver.studies.toolpath.geometry import Move, ToolPath
     from solver.studies.toolpath.laying import lay
@@ -167,6 +168,8 @@ def corner(v: float, turn_deg: float, phase: float, sense: int = 1, law: Curvatu
     c = res["corners"][0]
     c.update(v=v, phase=phase % 1.0, period=T, segments=[{k2: s[k2] for k2 in ("pattern", "settled", "settle_si",
                                                                                "width_si")} for s in res["segments"]])
+    if keep_trace:
+        c.update(trace=res["laid"].trace, corner_xy=P1)
     return c
 
 

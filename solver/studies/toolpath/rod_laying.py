@@ -242,7 +242,7 @@ def laid_of(run: RodRun, path: ToolPath, sc, opt: RodOptions, disc) -> Laid:
         omega_s = mo.omega[k] * R / U
         m = move_records(c, ev, a, min(b, sim.t), lambda t, k=k: mo.frame_angle(k, t), mo.speed[k] / U, omega_s,
                          mo.radius[k] / R)
-        mp = analyse_move(m, R, U, T_c, opt.return_tol)
+        mp = analyse_move(m, R, U, T_c, opt.return_tol, t_phase=end)
         settle = None if mp.settle is None else mp.settle + a - float(mo.starts[k])
         laid = (np.nan if k + 1 >= len(run.laid_at) else (run.laid_at[k + 1] - run.laid_at[k]) * sc.length)
         extra = {"method": "rod_records", "signature": mp.signature or None, "symmetric": mp.symmetric,

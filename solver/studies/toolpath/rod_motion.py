@@ -19,7 +19,7 @@ jumps (the start from rest, a corner, a change of feed rate) it is either
   :math:`S = \xi^3(10 - 15\xi + 6\xi^2)` and :math:`\Delta\mathbf V` the jump at
   :math:`t_j`. :math:`S(\xi) + S(1 - \xi) = 1`, so the blend moves the nozzle by exactly as
   much as the nominal path over the window: it cuts the corner (by at most
-  :math:`|\Delta\mathbf V|\tau/16`, at :math:`t_j`) and is back on the path, at the path's
+  :math:`5|\Delta\mathbf V|\tau/64`, at :math:`t_j`) and is back on the path, at the path's
   time, once the window is over. The acceleration peaks at :math:`15|\Delta\mathbf V|/(8\tau)`:
   a printer's acceleration limit. The start from rest is such a blend over the start-up
   ramp, centred on the path's time 0 (the nozzle leaves the first move's start half a ramp

@@ -195,8 +195,13 @@ def name_orbit(m: MoveRecords, t_end: float, T: float, n_per: int, R_c: float, U
 
 
 def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol: float = 1e-2,
-                 name_tol: float = 1e-3) -> MovePattern:
-    """The pattern the rod laid along a move once settled (module docstring), or ``not_settled``."""
+                 name_tol: float = 1e-3, t_phase: float | None = None) -> MovePattern:
+    """The pattern the rod laid along a move once settled (module docstring), or ``not_settled``.
+
+    ``phase_end`` is the stitch's phase at ``t_phase`` (default: the records' end; the move's
+    end when the records stop short of it, before a blend), from the period's reference
+    crossing: of the last period's upward crossings, the one farthest downstream (largest X).
+    """
     if m.t.size < 8 or m.t[-1] - m.t[0] < T_c:
         return MovePattern("not_settled", False, note="too short to settle: less than a coiling period")
     t0, t1 = float(m.t[0]), float(m.t[-1])
@@ -240,8 +245,9 @@ def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol:
         name, _ = name_orbit(m, t1, T, 1, R_c, U_c, name_tol, hi - lo)
         return MovePattern("not_settled", False, heading_for=name,
                            note=f"too short to settle: heading for {name}")
-    # the period over every settled one (crossing times k apart, least squares over the k phases)
-    n = int(np.sum(cr[:, 0] >= t0 + ss)) // k
+    # the period over the settled periods of the second half of the settled part (crossing times k
+    # apart, least squares over the k phases): the first settled ones still carry the transient
+    n = int(np.sum(cr[:, 0] >= t0 + ss + 0.5 * (t1 - t0 - ss))) // k
     if n >= 1:
         tc = cr[cr.shape[0] - n * k:, 0].reshape(n, k) if n * k <= cr.shape[0] else cr[-k:, 0].reshape(1, k)
         if tc.shape[0] >= 2:
@@ -251,7 +257,7 @@ def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol:
     name, sig = name_orbit(m, t1, T, n_per, R_c, U_c, name_tol, hi - lo)
     ref = cr[-k:]
     i = int(np.argmax(ref[:, 1]))
-    ph = float(((t1 - ref[i, 0]) / T) % 1.0)
+    ph = float((((t1 if t_phase is None else t_phase) - ref[i, 0]) / T) % 1.0)
     return MovePattern(name, True, T, hi - lo, hi, -lo, ss, 0.0 if ph > 1 - 1e-9 else ph, n_per,
                        sig.get("symmetric"), sig)
 

@@ -170,13 +170,15 @@ def corner_prerun(ref, v: float, opt: RodOptions | None = None, periods_in: floa
             "t_ref": t_ref, "T": mp.T, "v": v, "wall_time_s": wall, "opt": opt}
 
 
-def corner(pre: dict, phase: float, turn_deg: float = 90.0, sense: int = 1, periods_out: float = 20.0) -> dict:
+def corner(pre: dict, phase: float, turn_deg: float = 90.0, sense: int = 1, periods_out: float = 20.0,
+           keep_trace: bool = False) -> dict:
     """The corner at ``phase`` (0..1) of the incoming stitch after the reference crossing, continuing ``pre``.
 
     Returns:
         the corner record of :func:`solver.studies.toolpath.laying.corner_records` (lengths in
         rod units; ``*_over_R_c`` over R_c), with both moves' patterns and settling, and the
-        outgoing run's wall time.
+        outgoing run's wall time (with ``keep_trace``, the laid thread ``trace`` and the
+        corner's position ``corner_xy``, rod units).
     """
     from solver.studies.toolpath.laying import Setup, measure
 
@@ -198,6 +200,8 @@ def corner(pre: dict, phase: float, turn_deg: float = 90.0, sense: int = 1, peri
     c.update(v=pre["v"], phase=phase % 1.0, period=T, status=run.status, wall_time_s=run.wall_time_s,
              segments=[{k: s[k] for k in ("pattern", "settled", "settle_si", "width_si", "period_si")}
                        for s in res["segments"]])
+    if keep_trace:
+        c.update(trace=laid.trace, corner_xy=path.moves[0].end)
     return c
 
 

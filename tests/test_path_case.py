@@ -41,6 +41,10 @@ BAD = [
 ]
 
 
+BAD.append(("G21 G90\nG0 Z21.7\nG1 X20 F600\nG1 Z15 X40\n", ["--model", "rod"],
+            "line 4: a change of the fall height (Z = 15 mm after 21.7 mm): --model rod lays at one height per run"))
+
+
 @pytest.mark.parametrize("text,extra,needle", BAD)
 def test_bad_gcode_one_line_exit_2_nothing_written(tmp_path, text, extra, needle):
     g = tmp_path / "p.gcode"
@@ -60,7 +64,7 @@ def test_bad_gcode_one_line_exit_2_nothing_written(tmp_path, text, extra, needle
     (["--path", "spiral:radius=1", *THREAD], "--path spiral:radius=1: unknown path 'spiral'"),
     (["--path", "line:length=0.1,speed=0.01", "--nu", "1e-2", "--a0-si", "1e-3", "--Q-si", "1e-8"],
      "SI input needs the fall height --H-si"),
-    (["--path", "line:length=0.1,speed=0.01", "--model", "rod", *THREAD], "--model"),
+    (["--path", "line:length=0.1,speed=0.01", "--model", "rod", "--blend", "0", *THREAD], "--blend must be in (0, 10]"),
 ])
 def test_bad_arguments_one_line_exit_2(tmp_path, args, needle):
     out = tmp_path / "res"
@@ -152,3 +156,47 @@ def test_contract_example_and_pictures_redrawn(tmp_path):
     assert r.returncode == 0, r.stderr
     assert json.loads((out2 / "summary.json").read_text())["pictures"] == ["path.png", "path.svg", "laying.gif"]
     assert (out2 / "laying.gif").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_rod_model_lays_a_corner_and_writes_its_folder(tmp_path):
+    """``--model rod`` on a G-code corner at 0.15 U_c (24 P3 cells): the folder's contract, the rod's records.
+
+    Per move: translated coiling, as the GM lays it on the same file (both in the coiling
+    regime far from any threshold, 0.15 < 0.325); the laid length is the scene's counter,
+    within 3 % of U_c times the duration (the rod lays at the contact's speed, which
+    oscillates about U_c; measured 0.5 %); the trace carries the thread's radius, below the
+    nozzle's; the corner's overshoot and settling are measured; the 3D animation is drawn
+    from thread.xdmf/h5.
+    """
+    g = tmp_path / "corner.gcode"
+    g.write_text("; a right-angle corner at 9.5 mm/s\nG21 G90\nG1 X14 F570\nG1 Y14\n")
+    out = tmp_path / "rod"
+    p = run_case("path", "--gcode", g, *THREAD, "--model", "rod", "--cells", "24", "--frames", "6",
+                 "--no-progress", out=out, timeout=900)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["model"] == "rod" and s["rod"]["status"] == "ok" and s["rod"]["corners"] == "blend"
+    for k in ("U_c_si", "segments", "corners", "laid_length_si", "wall_time_s"):
+        assert k in s
+    segs = s["segments"]
+    assert [x["pattern"] for x in segs] == ["translated_coiling"] * 2
+    for x in segs:
+        for k in ("length_si", "speed_si", "V_over_U_c", "period_si", "wavelength_si", "width_si"):
+            assert x[k] is not None and x[k] > 0, k
+        assert x["laid_length_si"] == pytest.approx(x["U_c_si"] * x["duration_si"], rel=0.03)
+    c = s["corners"][0]
+    assert c["angle_deg"] == pytest.approx(90.0) and c["sense"] == "left"
+    for k in ("overshoot_si", "settle_si", "overshoot_over_R_c", "settle_over_R_c"):
+        assert c[k] is not None and c[k] >= 0, k
+    assert s["rod"]["wall_time_per_coiling_period_s"] > 0 and s["rod"]["coiling_periods"] > 10
+    from solver.framework.results import read_csv
+    tr = read_csv(out / "trace.csv")
+    assert set(tr) == {"t_s", "x_mm", "y_mm", "segment", "a_mm"}
+    assert 0 < tr["a_mm"].min() and tr["a_mm"].max() < 1.08
+    for f in ("thread.xdmf", "thread.h5", "contact.csv"):
+        assert (out / f).is_file() and f in s["files"]
+    assert s["pictures"] == ["path.png", "path.svg", "laying.gif", "laying3d.gif"], s["warnings"]
+    assert (out / "laying3d.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    gm = run_here(["--gcode", g, *THREAD, *CHEAP], tmp_path / "gm")
+    assert [x["pattern"] for x in gm["segments"]] == [x["pattern"] for x in segs]

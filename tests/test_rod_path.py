@@ -150,3 +150,62 @@ def test_move_analysis_names_the_gm_orbits(v, pattern, heading):
     assert mp.settled and mp.pattern == pattern, mp
     assert mp.T == pytest.approx(gm.T, rel=1e-6)
     assert mp.width == pytest.approx(gm.width, abs=1e-4)
+
+
+# -- the rod ---------------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def coil24():
+    from solver.rod.model import Thread
+    from solver.rod.problem import Discretisation
+    from solver.rod.scenes import belt_io
+    return belt_io.prepare(Thread(H=1.0, a0=0.05, U0=0.05), Discretisation(n_cells=24, degree=3))
+
+
+@pytest.mark.slow
+def test_a_straight_path_is_the_belt_turned_to_its_heading(coil24):
+    """One straight move at 0.15 U_c heading 0, 30 and 135 degrees against ``belt`` at that speed (24 P3 cells).
+
+    The rod is isotropic in the plane: the path's run is the belt's turned by alpha = heading
+    + pi, up to the time steps (TS's error norm is not rotation-invariant, so the steps
+    differ). The time-stepping error is measured by the belt at tol/2: the same estimator on
+    its records moves the period by dT, the width by dw and the trace by dq. The error E of
+    a run at tol is about dT / (1 - 2^(-3/4)) = 2.45 dT (BDF3 with error per step: E ~
+    tol^(3/4)), and two runs at tol differ by at most about 2 E: the bound asserted is 5 dT
+    (and 5 dw, 5 dq). Measured at 20 periods, 24 cells: the path's differences are 1/75,
+    1/26 and 1/5 of dT, dw, dq; at 40 cells up to 1/2, 1.3 and 1/3. The pattern is the belt
+    detector's (the ``belt`` case's result) and so is its period, to 2 dT plus the transient
+    the two windows see differently (the detector measures its 3 periods once the section
+    returns to 1e-3; the records' estimator the settled part's second half; measured 4e-5).
+    The cost: the same TS steps per coiling period as the belt's, within 10 % (wall times
+    on this shared machine are reported by bench/bench_rod_path.py).
+    """
+    import dataclasses
+
+    from solver.studies.toolpath.rod_laying import RodOptions
+    from solver.studies.toolpath.rod_studies import belt_detected, belt_records, line_against_belt, trace_difference
+
+    ref = coil24
+    opt = RodOptions(tol=1e-5)
+    v = 0.15
+    r = line_against_belt(ref, v, (0.0, 30.0, 135.0), 12.0, opt)
+    b = r["belt"]
+    mb = b["move"]
+    half = belt_records(ref, v * ref.U_c, b["sim"].t, dataclasses.replace(opt, tol=opt.tol / 2))
+    mh = half["move"]
+    dT, dw = abs(mh.T / mb.T - 1), abs(mh.width - mb.width)
+    dq = trace_difference(b["t"], b["trace"], half["t"], half["trace"]) / ref.R_c
+    assert mb.pattern == mh.pattern == "translated_coiling"
+    assert 0 < dT < 1e-3 and 0 < dq < 0.1, (dT, dw, dq)
+    for p in r["paths"]:
+        m = p["move"]
+        assert p["status"] == "ok" and m.settled and m.pattern == mb.pattern, p
+        assert p["dT_rel"] <= 5 * dT, (p["heading_deg"], p["dT_rel"], dT)
+        assert p["dwidth_R_c"] <= 5 * dw, (p["heading_deg"], p["dwidth_R_c"], dw)
+        assert p["trace_R_c"] <= 5 * dq, (p["heading_deg"], p["trace_R_c"], dq)
+        assert p["steps"] <= 1.1 * b["sim"].integ.stats.steps, (p["steps"], b["sim"].integ.stats.steps)
+        # what a path laid rotated back differs from the belt's far less than the trace's own size
+        assert p["trace_R_c"] < 0.05
+    det = belt_detected(ref, v * ref.U_c, opt, periods=30.0)
+    assert det["status"] == "ok" and det["pattern"] == mb.pattern
+    assert abs(mb.T / det["period"] - 1) <= 2 * dT + 1e-4, (mb.T, det["period"], dT)

@@ -72,7 +72,8 @@ class MoveRecords:
 class MovePattern:
     """What the rod laid along a move (rod units; widths in R_c).
 
-    ``settle`` is the time from the move's start; ``signature`` the classifier's features.
+    ``settle`` is the time from the move's start; ``signature`` the classifier's features;
+    ``t_ref`` the time of the last period's reference crossing (``phase_end``'s origin).
     """
 
     pattern: str
@@ -88,6 +89,7 @@ class MovePattern:
     signature: dict = field(default_factory=dict)
     heading_for: str | None = None
     note: str = ""
+    t_ref: float | None = None
 
 
 def move_records(c: dict, event_times, t0: float, t1: float, alpha, v: float, omega: float = 0.0,
@@ -259,7 +261,7 @@ def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol:
     i = int(np.argmax(ref[:, 1]))
     ph = float((((t1 if t_phase is None else t_phase) - ref[i, 0]) / T) % 1.0)
     return MovePattern(name, True, T, hi - lo, hi, -lo, ss, 0.0 if ph > 1 - 1e-9 else ph, n_per,
-                       sig.get("symmetric"), sig)
+                       sig.get("symmetric"), sig, t_ref=float(ref[i, 0]))
 
 
 def dense_trace(tr: dict, dt_max: float) -> dict:

@@ -25,7 +25,7 @@ import numpy as np
 from solver.studies.toolpath.geometry import Move, ToolPath
 from solver.studies.toolpath.rod_laying import RodOptions, advance, laid_of, resume, start_rod
 from solver.studies.toolpath.rod_motion import PathMotion
-from solver.studies.toolpath.rod_segments import analyse_move, crossings, move_records, splines_of
+from solver.studies.toolpath.rod_segments import analyse_move, move_records
 
 
 class UnitScales:
@@ -159,15 +159,8 @@ def corner_prerun(ref, v: float, opt: RodOptions | None = None, periods_in: floa
     mp = _analyse(run.sim, run.motion.window(0)[0], run.sim.t, lambda t: np.full(np.shape(t), math.pi), V, ref, opt)
     if not mp.settled:
         raise ValueError(f"the incoming stitch at v = {v:g} did not settle in {periods_in:g} T_c: {mp.note}")
-    c = {k: np.asarray(x, float) for k, x in run.sim.recorder.contact.items()}
-    m = move_records(c, [], run.motion.t_off, run.sim.t, lambda t: np.full(np.shape(t), math.pi), v)
-    sp = splines_of(m)
-    level = float(np.mean(m.Y[m.t >= m.t[-1] - 2 * mp.T]))
-    cr = crossings(m, level, sp)
-    last = cr[cr[:, 0] > cr[-1, 0] - mp.T + 1e-9 * mp.T]
-    t_ref = float(last[int(np.argmax(last[:, 1])), 0])
     return {"run": run, "ck": run.sim.checkpoint(), "laid_at": list(run.laid_at), "t_ck": t_ck, "move": mp,
-            "t_ref": t_ref, "T": mp.T, "v": v, "wall_time_s": wall, "opt": opt}
+            "t_ref": mp.t_ref, "T": mp.T, "v": v, "wall_time_s": wall, "opt": opt}
 
 
 def corner(pre: dict, phase: float, turn_deg: float = 90.0, sense: int = 1, periods_out: float = 20.0,

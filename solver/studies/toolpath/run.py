@@ -176,6 +176,15 @@ def summary_text(s: dict) -> str:
         reach = [c["outer_reach_si"] for c in crn]
         lines.append(f"  {len(crn)} corner{'s' if len(crn) > 1 else ''}: outer reach {_span(reach)}, overshoot "
                      f"{_span(ov)}, settle {_span(st)}")
+    rod = s.get("rod")
+    if rod:
+        how = (f"blended over {rod['blend_T_c']:g} T_c" if rod["corners"] == "blend" else
+               "jumped (consistent restarts)")
+        ev = ", ".join(f"{n} {k}s" for k, n in sorted(rod["events"].items())) or "no events"
+        lines.append(f"  rod ({rod['cells']} P{rod['degree']} cells, tol {rod['tol']:g}): {rod['status']}, "
+                     f"{rod['coiling_periods']:.4g} coiling periods in {rod['time_loop_s']:.3g} s "
+                     f"({rod['wall_time_per_coiling_period_s']:.3g} s per period), {rod['steps']} steps, {ev}; "
+                     f"velocity jumps {how}")
     for w in s.get("warnings", []):
         lines.append(f"  warning: {w}")
     return "\n".join(lines)

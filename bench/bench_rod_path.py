@@ -12,7 +12,8 @@ cells (``--cells``, default 40 as ``belt``), tol 1e-5, BDF3. Sections (all by de
   the picture docs/img/path_rod_corners.png;
 * ``blend``: one corner (0.9 U_c, phase 0, left) blended over 0.2, 0.1, 0.05, 0.02 T_c and
   jumped (consistent restart), at tol 1e-5 and 2.5e-6;
-* ``tolcorner``: the corners of ``corners`` (4 phases, left) at tol/2: the time-stepping error.
+* ``tolcorner``: the corners of ``corners`` (4 phases, left) at tol/2: the time-stepping error;
+* ``replot``: the picture again from the saved results.
 
 Results go to bench/results/rod_path_<section>.json.
 """
@@ -79,15 +80,17 @@ def line(ref, opt):
                "trace_R_c": trace_difference(b["t"], b["trace"], half["t"], half["trace"]) / ref.R_c}
         det = belt_detected(ref, v * ref.U_c, opt)
         print(f"v = {v}: belt {mb.pattern}, T = {mb.T / ref.T_c:.7f} T_c, width {mb.width:.5f} R_c, settle "
-              f"{mb.settle / ref.T_c:.3g} T_c; {b['wall_per_T_c']:.3f} s per T_c")
+              f"{mb.settle / ref.T_c:.3g} T_c; {b['steps']} steps, {b['wall_per_T_c']:.3f} s per T_c")
         print(f"   belt at tol/2: dT/T {err['dT_rel']:.2e}, dwidth {err['dwidth_R_c']:.2e} R_c, trace "
               f"{err['trace_R_c']:.2e} R_c; belt's detector: {det['pattern']}, T = {det['period'] / ref.T_c:.7f} T_c "
               f"(at t = {det['t'] / ref.T_c:.3g} T_c)")
         for p in r["paths"]:
             m = p["move"]
             print(f"   heading {p['heading_deg']:5.1f}: {m.pattern}, dT/T {p['dT_rel']:.2e}, dwidth "
-                  f"{p['dwidth_R_c']:.2e} R_c, trace {p['trace_R_c']:.2e} R_c; {p['wall_per_T_c']:.3f} s per T_c")
-        res.append({"v": v, "belt": {"move": mb, "wall_per_T_c": b["wall_per_T_c"]}, "tol_half": err,
+                  f"{p['dwidth_R_c']:.2e} R_c, trace {p['trace_R_c']:.2e} R_c; {p['steps']} steps, "
+                  f"{p['wall_per_T_c']:.3f} s per T_c")
+        res.append({"v": v, "belt": {"move": mb, "wall_per_T_c": b["wall_per_T_c"], "steps": b["steps"]},
+                    "tol_half": err,
                     "detector": {k: det[k] for k in ("pattern", "period", "status", "t")},
                     "paths": [{k: p[k] for k in p if k not in ("t", "trace")} for p in r["paths"]],
                     "took_s": time.perf_counter() - t0})
@@ -135,12 +138,30 @@ def corners(ref, opt, phases: int, senses=(1, -1), v_list=(0.9, 0.15), name="cor
             rec["_traces"] = _traces(ref, runs, v, gm)
         res.append(rec)
     if plot:
-        from postprocess.path_plots import plot_corner_comparison
-        plot_corner_comparison(res, ROOT / "docs" / "img" / "path_rod_corners.png")
+        OUT.mkdir(parents=True, exist_ok=True)
+        np.savez(OUT / f"rod_path_{name}_traces.npz",
+                 **{f"{r['v']}|{tag}|{k}": np.asarray(x[k]) for r in res for tag, x in r["_traces"].items()
+                    for k in ("xy", "phase", "overshoot")})
+        replot(res, name)
     for r in res:
         r.pop("_traces", None)
     save(name, res)
     return res
+
+
+def replot(res=None, name="corners"):
+    """docs/img/path_rod_corners.png from the saved results (bench/results/rod_path_corners*.json, .npz)."""
+    from postprocess.path_plots import plot_corner_comparison
+    if res is None:
+        res = json.loads((OUT / f"rod_path_{name}.json").read_text())
+        z = np.load(OUT / f"rod_path_{name}_traces.npz")
+        for r in res:
+            r["_traces"] = {}
+            for key in z.files:
+                v, tag, k = key.split("|")
+                if float(v) == r["v"]:
+                    r["_traces"].setdefault(tag, {})[k] = z[key] if k == "xy" else float(z[key])
+    plot_corner_comparison(res, ROOT / "docs" / "img" / "path_rod_corners.png")
 
 
 def _traces(ref, runs, v, gm):
@@ -210,6 +231,6 @@ if __name__ == "__main__":
     opt = RodOptions(tol=a.tol)
     for s in a.sections:
         {"line": lambda: line(ref, opt), "corners": lambda: corners(ref, opt, a.phases),
-         "blend": lambda: blend(ref, opt), "tolcorner": lambda: tolcorner(ref, opt, 4)}[s]()
+         "blend": lambda: blend(ref, opt), "tolcorner": lambda: tolcorner(ref, opt, 4), "replot": replot}[s]()
     print(f"load average {os.getloadavg()}; {time.perf_counter() - t0:.0f} s", flush=True)
 

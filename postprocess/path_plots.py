@@ -172,7 +172,9 @@ def plot_corner_comparison(rows: list, path: Path) -> Path:
         for who, runs, key, scale, mk in (("rod", r["runs"], "overshoot_over_R_c", 1.0, "o"),
                                           ("GM", r.get("gm", {}).get("runs", []), "overshoot_si", 1.0, "s")):
             for sense, col in (("left", "C0"), ("right", "C3")):
-                xs = sorted((x.get("phase_in", x["phase"]) if who == "rod" else x["phase"], x[key],
+                # the rod's measured phase (a corner just before the reference crossing is at phase 0)
+                xs = sorted((((x.get("phase_in", x["phase"]) if who == "rod" else x["phase"]) + 0.01) % 1.0 - 0.01,
+                             x[key],
                              x["settle_over_R_c" if who == "rod" else "settle_si"])
                             for x in runs if x["sense"] == sense)
                 if not xs:

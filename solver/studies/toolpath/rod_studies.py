@@ -66,7 +66,7 @@ def belt_records(ref, V: float, t_end: float, opt: RodOptions, petsc_options=Non
     r = opt.ramp if opt.ramp is not None else belt_io.default_ramp(V / ref.U_c)
     mp = _analyse(sim, r * ref.T_c, sim.t, lambda t: np.zeros_like(np.asarray(t, float)), V, ref, opt)
     t, q = _track(sim)
-    return {"sim": sim, "run": run, "move": mp, "t": t, "trace": q, "wall_time_s": wall,
+    return {"sim": sim, "run": run, "move": mp, "t": t, "trace": q, "wall_time_s": wall, "steps": run.steps,
             "wall_per_T_c": run.wall_time_s / ((sim.t - sim.t0) / ref.T_c)}
 
 

@@ -165,12 +165,13 @@ def test_rod_model_lays_a_corner_and_writes_its_folder(tmp_path):
     Per move: translated coiling, as the GM lays it on the same file (both in the coiling
     regime far from any threshold, 0.15 < 0.325); the laid length is the scene's counter,
     within 3 % of U_c times the duration (the rod lays at the contact's speed, which
-    oscillates about U_c; measured 0.5 %); the trace carries the thread's radius, below the
+    oscillates about U_c; measured 0.3 and 0.5 %; the first move also lays during the first half
+    of the start-up ramp); the trace carries the thread's radius, below the
     nozzle's; the corner's overshoot and settling are measured; the 3D animation is drawn
     from thread.xdmf/h5.
     """
     g = tmp_path / "corner.gcode"
-    g.write_text("; a right-angle corner at 9.5 mm/s\nG21 G90\nG1 X14 F570\nG1 Y14\n")
+    g.write_text("; a right-angle corner at 9.5 mm/s\nG21 G90\nG1 X25 F570\nG1 Y25\n")
     out = tmp_path / "rod"
     p = run_case("path", "--gcode", g, *THREAD, "--model", "rod", "--cells", "24", "--frames", "6",
                  "--no-progress", out=out, timeout=900)
@@ -181,10 +182,13 @@ def test_rod_model_lays_a_corner_and_writes_its_folder(tmp_path):
         assert k in s
     segs = s["segments"]
     assert [x["pattern"] for x in segs] == ["translated_coiling"] * 2
-    for x in segs:
+    rod = s["rod"]
+    for i, x in enumerate(segs):
         for k in ("length_si", "speed_si", "V_over_U_c", "period_si", "wavelength_si", "width_si"):
             assert x[k] is not None and x[k] > 0, k
-        assert x["laid_length_si"] == pytest.approx(x["U_c_si"] * x["duration_si"], rel=0.03)
+        # the first move's thread includes what the start-up ramp's first half lays before the path's time 0
+        early = 0.5 * rod["ramp_T_c"] * rod["T_c_si"] if i == 0 else 0.0
+        assert x["laid_length_si"] == pytest.approx(x["U_c_si"] * (x["duration_si"] + early), rel=0.03)
     c = s["corners"][0]
     assert c["angle_deg"] == pytest.approx(90.0) and c["sense"] == "left"
     for k in ("overshoot_si", "settle_si", "overshoot_over_R_c", "settle_over_R_c"):

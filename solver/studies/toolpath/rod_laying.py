@@ -51,7 +51,8 @@ class RodOptions:
         blend: the corners' and feed changes' blend, in coiling periods.
         corners: ``blend`` or ``jump`` (a consistent restart at each junction).
         perturbation: the start's perturbation (R_c), as ``belt``'s.
-        return_tol: the section's return tolerance of a settled move (relative to the orbit's size).
+        return_tol: the section's return tolerance that gives a move its period (relative to the orbit's size;
+            the GM's for lines); whether the move settled is the envelope's test.
         snapshots_per_period: hanging-thread snapshots per coiling period (thread.xdmf).
     """
 
@@ -61,7 +62,7 @@ class RodOptions:
     blend: float = 0.05
     corners: str = "blend"
     perturbation: float = 1e-3
-    return_tol: float = 1e-2
+    return_tol: float = 2e-2
     snapshots_per_period: int = 20
 
 

@@ -12,8 +12,9 @@ move's speed (the model is isotropic in the plane), and they are analysed as the
   records (split at the contact's jumps, the events);
 * *periodic*: the section state (X/R_c, Theta) of the last two crossings returns after k
   crossings within ``return_tol`` times min(1, w) (w the lateral range in R_c), the
-  smallest such k (:func:`solver.gm.path.periodic_tail`); the period is averaged over
-  every settled period;
+  smallest such k (:func:`solver.gm.path.periodic_tail`), reduced as the belt's detector
+  reduces it to a divisor whose returns are within 5 tolerances; the period is averaged
+  over the settled part's second half (least squares over the k phases);
 * *settled*: from where the envelope of the lateral offset (the signed distance from the
   tool path, positive on the nozzle's left) over a sliding window of one period stays
   within 5 % of the steady width (+ 1e-3 R_c) of the last period's
@@ -196,7 +197,16 @@ def name_orbit(m: MoveRecords, t_end: float, T: float, n_per: int, R_c: float, U
     return patterns.classify(sig, m.v), d
 
 
-def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol: float = 1e-2,
+def _return(c: np.ndarray, a: int, j: int) -> float:
+    """The distance in (X/R_c, Theta mod 2 pi) between crossing a and the j-th before it (inf if none)."""
+    b = a - j
+    if b < 0:
+        return math.inf
+    dth = (c[a, 2] - c[b, 2] + math.pi) % (2 * math.pi) - math.pi
+    return max(abs(c[a, 1] - c[b, 1]), abs(dth))
+
+
+def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol: float = 2e-2,
                  name_tol: float = 1e-3, t_phase: float | None = None) -> MovePattern:
     """The pattern the rod laid along a move once settled (module docstring), or ``not_settled``.
 
@@ -225,7 +235,16 @@ def analyse_move(m: MoveRecords, R_c: float, U_c: float, T_c: float, return_tol:
         if cr.shape[0] < 3:
             return None
         w = float(np.ptp(lat[grid >= cr[max(0, cr.shape[0] - 13), 0]]))
-        return periodic_tail(np.column_stack([cr[:, 0], cr[:, 1] / R_c, cr[:, 2]]), return_tol * min(1.0, w))
+        tol = return_tol * min(1.0, w)
+        c = np.column_stack([cr[:, 0], cr[:, 1] / R_c, cr[:, 2]])
+        k = periodic_tail(c, tol)
+        # the smallest period, as the belt's detector takes it: a divisor of k whose returns over
+        # the last k crossings are within 5 tolerances (a transient that makes alternate coils
+        # differ returns after 2 crossings first)
+        for j in range(1, k or 1):
+            if k % j == 0 and all(_return(c, c.shape[0] - 1 - i, j) < 5 * tol for i in range(k)):
+                return j
+        return k
 
     k = tail(cr)
     if k is None:

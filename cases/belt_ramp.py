@@ -56,7 +56,8 @@ class BeltRampParams(BeltStepParams, BeltThreadParams):
                               "final bracket at most twice as wide; 0: the grid's brackets)",
                               range=Range(0, 1, False, False))
     fine_window: tuple[float, ...] = param((), "lo,hi: on the way up, also the speeds lo, lo + --fine-dv, ..., hi "
-                                           "(a finer look at a window)", range=Range(0, 3, False, False))
+                                           "(a finer look at a window)", range=Range(0, 3, False, False),
+                                           allow_empty=True)
     fine_dv: float = param(0.01, "belt-speed step inside --fine-window, in U_c", range=Range(0, 1, True, False))
     down: bool = param(True, "also ramp back down")
     plots: bool = param(True, "write the PNG pictures")

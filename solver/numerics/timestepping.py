@@ -32,9 +32,11 @@ II*, IV.8; CVODE): Newton on a stale Jacobian converges linearly at a rate :math
 estimated from successive updates, and the error left after update :math:`\delta_k` is
 about :math:`\rho/(1-\rho)\,\|\delta_k\|`, measured in the error-control norm
 :math:`\|\cdot\|_w` (RMS of :math:`\delta_i/(a_i + r|y_i|)`). The iterate is accepted when
-that estimate is below ``newton_kappa`` (a fraction of the local error allowed, 0.3: in
-CVODE's range, whose test allows 0.1 of the correction, about (q+1) times the local error;
-the belt's frequency moves by 2e-6 between 0.1 and 0.3; ``start_kappa``, 0.01, for the first
+that estimate is below ``newton_kappa`` (a fraction of the local error allowed, 0.1; 0.3,
+CVODE's looser choice, was tried and lost: on a thread that settles onto the straight
+dragged state the Newton error at 0.3 of the tolerance jittered the contact by 2e-3 R_c a
+period, the error test answered with 78 steps a period instead of 10, and the run never
+settled to be called straight; ``start_kappa``, 0.1, for the first
 ``order`` steps after a start or restart, from a possibly inconsistent state) **and** the
 residual has fallen since the predictor, so a stalled iteration (rate near 1, or a residual
 that does not decrease) is never accepted: it is a failure, and TS retries with a smaller
@@ -163,7 +165,7 @@ class TSIntegrator:
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
                  dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
                  refresh_after: int = 4, shift_tol: float = 0.3, petsc_options=None, at_time=None,
-                 newton_kappa: float = 0.3, linear_solver: str = "sparse", jacobian: str = "combined",
+                 newton_kappa: float = 0.1, linear_solver: str = "sparse", jacobian: str = "combined",
                  matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.5,
                  lifting: str = "auto", refresh_on_reject: bool = False, fresh_rate: float = 0.05,
                  start_kappa: float = 0.1):

@@ -56,7 +56,7 @@ class Scene:
         laid_radius: the laid thread's radius.
         surface: what the plane is ("plate" or "belt").
         notes: lines of the caption (the frame, the belt speed...).
-        view: the whole view's camera (:data:`postprocess.render.VIEWS`): "oblique" (from
+        view: the whole view's camera (:data:`postprocess.view.VIEWS`): "oblique" (from
             above at an angle, for coils), "side" (along +y, for catenaries in the x-z
             plane), "belt" (in perspective from the front, the belt running to the right).
         nozzle_radius: the nozzle, drawn as a short cylinder above ``thread[0]``; None: not drawn.

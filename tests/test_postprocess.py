@@ -17,8 +17,9 @@ import pytest
 
 from postprocess import CASES, UnknownFolder, identify, plot_folder
 from postprocess.dragged_plots import heel_window, track_modes
-from postprocess.render import _reason, clip_polyline, corners, inside_image, overlap, plan_panel, render_in_child
+from postprocess.render import _reason, clip_polyline, plan_panel, render_in_child
 from postprocess.scenes import Scene, animation_span, belt_travel, frame_steps
+from postprocess.view import corners, inside_image, overlap
 from solver.framework.results import write_columns, write_json
 
 ROOT = Path(__file__).resolve().parents[1]

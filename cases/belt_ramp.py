@@ -38,23 +38,15 @@ import numpy as np
 
 from solver.framework import registry
 from solver.framework.params import ParameterError, Range, as_dict, param
-from solver.rod.parameters import BeltStepParams, BeltThreadParams, check_belt_params, disc_from, thread_from
+from solver.rod.parameters import RampParams, check_belt_params, disc_from, thread_from
 
 
 @dataclass(frozen=True)
-class BeltRampParams(BeltStepParams, BeltThreadParams):
-    """Parameters of the belt ramp."""
+class BeltRampParams(RampParams):
+    """Parameters of the belt ramp (by default 49 speeds, each change of pattern located to 0.025 U_c)."""
 
-    # the defaults are the useful ramp (49 speeds, each change of pattern located to
-    # 0.025 U_c); 24 cells name the same patterns as 40 with frequencies within 1e-4
-    cells: int = param(24, "number of cells on the arc length", range=Range(4, 1e5, False, False))
-    v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.2, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     dv: float = param(0.05, "belt-speed step, in U_c", range=Range(0, 1, True, False))
-    wait_periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
-    refine_tol: float = param(0.025, "error in U_c to which each change of pattern is located by bisection (its "
-                              "final bracket at most twice as wide; 0: the grid's brackets)",
-                              range=Range(0, 1, False, False))
     fine_window: tuple[float, ...] = param((), "lo,hi: on the way up, also the speeds lo, lo + --fine-dv, ..., hi "
                                            "(a finer look at a window)", range=Range(0, 3, False, False),
                                            allow_empty=True)

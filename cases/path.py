@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from postprocess import plot_folder
+from postprocess.folders import finish_case
 from solver.framework import registry
 from solver.framework.params import POSITIVE, ParameterError, Range, as_dict, exclusive, given, param
 from solver.gm.cli import LawParams
@@ -104,14 +104,10 @@ def cost(p: PathParams) -> float:
 
 def run(p: PathParams, ctx: registry.RunContext) -> dict:
     """Lay the path with :func:`solver.studies.toolpath.run.run_path`, write and report."""
-    from solver.framework.results import write_json
     from solver.studies.toolpath.run import run_path, summary_text
 
     summary, record = run_path(p, ctx)
-    write_json(ctx.out / "params.json", {**as_dict(p), **record})
-    summary = plot_folder(ctx.out, "path", summary, draw=p.plots)
-    print(summary_text(summary))
-    return summary
+    return finish_case(ctx.out, "path", {**as_dict(p), **record}, summary, draw=p.plots, text=summary_text)
 
 
 registry.register("path", "what a nozzle following a tool path (G-code or a built-in path) lays on a fixed substrate, "

@@ -31,9 +31,8 @@ from solver.errors import SolveError
 from solver.framework import parallel, registry
 from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import (
-    BeltStepParams,
-    BeltThreadParams,
     HeightSweepParams,
+    RampParams,
     check_belt_params,
     check_height_sweep,
 )
@@ -42,19 +41,12 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class PhaseDiagramParams(HeightSweepParams, BeltStepParams, BeltThreadParams):
+class PhaseDiagramParams(HeightSweepParams, RampParams):
     """Parameters of the phase diagram (no --H: the heights are swept)."""
 
-    # 24 cells: the patterns and frequencies of 40 cells to 1e-4 at 2.6 times less cost
-    cells: int = param(24, "number of cells on the arc length", range=Range(4, 1e5, False, False))
     H_points: int = param(10, "number of heights", range=Range(1, 1000, False, False))
-    v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
     v_max: float = param(1.1, "highest belt speed, in U_c", range=Range(0, 3, True, False))
     v_points: int = param(16, "number of belt speeds at each height", range=Range(2, 1000, False, False))
-    wait_periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
-    refine_tol: float = param(0.025, "error in U_c to which each change of pattern is located by bisection (its "
-                              "final bracket at most twice as wide; 0: the grid's brackets)",
-                              range=Range(0, 1, False, False))
 
 
 def check(p: PhaseDiagramParams) -> None:

@@ -51,7 +51,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from postprocess import plot_folder
+from postprocess.folders import finish_case
 from solver.framework import registry
 from solver.framework.params import NONNEGATIVE, POSITIVE, ParameterError, Range, as_dict, given, param
 from solver.studies.stitch import DESIGN_PATTERNS
@@ -138,17 +138,13 @@ def cost(p: StitchParams) -> float:
 
 def run(p: StitchParams, ctx: registry.RunContext) -> dict:
     """Predict (or design) with :func:`solver.studies.stitch_run.run_stitch`, write and report."""
-    from solver.framework.results import write_json
     from solver.studies.stitch_run import run_stitch, summary_text
 
     if p.path is not None:
         from solver.studies.toolpath.design import path_design_text as summary_text
         from solver.studies.toolpath.design import run_path_design as run_stitch
     out, record = run_stitch(p, ctx)
-    write_json(ctx.out / "params.json", {**as_dict(p), **record})
-    summary = plot_folder(ctx.out, "stitch", out, draw=p.plots)
-    print(summary_text(summary))
-    return summary
+    return finish_case(ctx.out, "stitch", {**as_dict(p), **record}, out, draw=p.plots, text=summary_text)
 
 
 registry.register("stitch", "which stitch a nozzle and a belt lay, in SI units (FE coil + geometrical model); "

@@ -130,6 +130,18 @@ def _picture_warning(w: str, names) -> bool:
     return any(w.startswith(f"{n} not ") for n in names)
 
 
+def finish_case(folder: Path, case: str, params: dict, summary: dict, *, draw: bool = True, text=None) -> dict:
+    """A case's last writes: ``params.json``, then :func:`plot_folder`; prints ``text(summary)`` if given.
+
+    Returns the summary as :func:`plot_folder` wrote it.
+    """
+    write_json(Path(folder) / "params.json", params)
+    summary = plot_folder(folder, case, summary, draw=draw)
+    if text is not None:
+        print(text(summary))
+    return summary
+
+
 def plot_folder(folder: Path, case: str | None = None, summary: dict | None = None, *, draw: bool = True) -> dict:
     """Write a case's summary.json, draw its pictures from the folder, and record them.
 

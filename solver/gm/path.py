@@ -359,7 +359,23 @@ def lateral_offset(g: Leg, U: np.ndarray) -> np.ndarray:
 # -- settling, period and pattern of a leg --------------------------------------------------------
 
 @dataclass
-class LegPattern:
+class StitchShape:
+    """A laid stitch: its pattern, whether it settled, its period and its widths (the model's units).
+
+    ``width`` is the full lateral extent, ``edge_left`` and ``edge_right`` the largest
+    distances of the laid thread from the path on the nozzle's left and right.
+    """
+
+    pattern: str
+    settled: bool
+    T: float | None = None
+    width: float | None = None
+    edge_left: float | None = None
+    edge_right: float | None = None
+
+
+@dataclass
+class LegPattern(StitchShape):
     """What a leg lays, in the leg's units (R_c, arc length).
 
     Attributes:
@@ -378,12 +394,6 @@ class LegPattern:
         signature: the pattern's features (dict), None if not settled.
     """
 
-    pattern: str
-    settled: bool
-    T: float | None = None
-    width: float | None = None
-    edge_left: float | None = None
-    edge_right: float | None = None
     s_settle: float | None = None
     method: str = ""
     heading_for: str | None = None

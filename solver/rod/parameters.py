@@ -156,6 +156,19 @@ class BeltStepParams:
 
 
 @dataclass(frozen=True)
+class RampParams(BeltStepParams, BeltThreadParams):
+    """Quasi-static belt ramps with each change of pattern located by bisection (belt_ramp, phase_diagram)."""
+
+    # 24 cells: the patterns and frequencies of 40 cells to 1e-4 at 2.6 times less cost
+    cells: int = param(24, "number of cells on the arc length", range=Range(4, 1e5, False, False))
+    wait_periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
+    v_min: float = param(0.0, "lowest belt speed, in U_c", range=Range(0, 3, False, True))
+    refine_tol: float = param(0.025, "error in U_c to which each change of pattern is located by bisection (its "
+                              "final bracket at most twice as wide; 0: the grid's brackets)",
+                              range=Range(0, 1, False, False))
+
+
+@dataclass(frozen=True)
 class HeightSweepParams:
     """A sweep over the fall heights --H-min..--H-max (no --H, --H-si), the heights shared out to workers."""
 

@@ -69,8 +69,8 @@ def lay_gm(path: ToolPath, setup: Setup, u0=None) -> Laid:
             extra["note"] = lp.note
         if lp.heading_for:
             extra["heading_for"] = lp.heading_for
-        segs.append(SegmentLaid(lp.pattern, lp.settled, per, si(lp.width), si(lp.edge_left), si(lp.edge_right),
-                                None if lp.s_settle is None else v_true * lp.s_settle * R, lp.phase_end, extra))
+        segs.append(SegmentLaid.from_shape(lp, per, si, None if lp.s_settle is None else v_true * lp.s_settle * R,
+                                           extra))
     t3 = time.perf_counter()
     # the laid thread in SI: q = P(t) + R_c r(s), row by row in each leg's units
     n = tr.u.shape[0]

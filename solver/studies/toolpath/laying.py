@@ -92,13 +92,19 @@ class SegmentLaid:
 
     pattern: str
     settled: bool
+    extra: dict = field(default_factory=dict)
     period_si: float | None = None
     width_si: float | None = None
     edge_left_si: float | None = None
     edge_right_si: float | None = None
     settle_si: float | None = None
     phase_end: float | None = None
-    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_shape(cls, shape, period_si, si, settle_si, extra: dict) -> SegmentLaid:
+        """From a model's :class:`solver.gm.path.StitchShape` (with ``phase_end``), lengths through ``si``."""
+        return cls(shape.pattern, shape.settled, extra, period_si, si(shape.width), si(shape.edge_left),
+                   si(shape.edge_right), settle_si, shape.phase_end)
 
 
 @dataclass

@@ -260,9 +260,8 @@ def laid_of(run: RodRun, path: ToolPath, sc, opt: RodOptions, disc) -> Laid:
         def si(x):
             return None if x is None else float(x) * R * sc.length
 
-        segs.append(SegmentLaid(mp.pattern, mp.settled, None if mp.T is None else mp.T * sc.time, si(mp.width),
-                                si(mp.edge_left), si(mp.edge_right),
-                                None if settle is None else mv.speed * settle * sc.time, mp.phase_end, extra))
+        segs.append(SegmentLaid.from_shape(mp, None if mp.T is None else mp.T * sc.time, si,
+                                           None if settle is None else mv.speed * settle * sc.time, extra))
     tr = dense_trace({k: np.asarray(v, float) for k, v in sim.recorder.trace.items()}, TRACE_DT * T_c)
     tl = tr["t_laid"]
     q = (mo.p0[0] + np.column_stack([tr["x"], tr["y"]])) * sc.length

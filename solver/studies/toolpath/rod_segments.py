@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver.gm.path import SETTLE_FLOOR, SETTLE_FRACTION, envelope_settle, periodic_tail
+from solver.gm.path import SETTLE_FLOOR, SETTLE_FRACTION, StitchShape, envelope_settle, periodic_tail
 
 #: lateral range over a coiling period (R_c) below which a move's thread is straight
 STRAIGHT_TOL = 1e-3
@@ -70,19 +70,13 @@ class MoveRecords:
 
 
 @dataclass
-class MovePattern:
+class MovePattern(StitchShape):
     """What the rod laid along a move (rod units; widths in R_c).
 
     ``settle`` is the time from the move's start; ``signature`` the classifier's features;
     ``t_ref`` the time of the last period's reference crossing (``phase_end``'s origin).
     """
 
-    pattern: str
-    settled: bool
-    T: float | None = None
-    width: float | None = None
-    edge_left: float | None = None
-    edge_right: float | None = None
     settle: float | None = None
     phase_end: float | None = None
     periods: int = 0

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.framework.results import write_csv
+from solver.numerics.eigen import growth_rate
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
 from solver.rod.scenes import belt_io
@@ -107,19 +108,6 @@ def bdf3_image(lam: complex, h: float) -> complex:
     return complex(g.real, abs(g.imag))
 
 
-def growth_fit(t, y, t0, t1, n: int = 400) -> complex:
-    """The rate of one growing pair by linear prediction on [t0, t1] (uniform resample)."""
-    from scipy.interpolate import CubicSpline
-
-    sel = (t >= t0) & (t <= t1)
-    tu = np.linspace(t[sel][0], t[sel][-1], n)
-    yu = CubicSpline(t[sel], y[sel])(tu)
-    a, b = np.linalg.lstsq(np.column_stack([yu[1:-1], yu[:-2]]), yu[2:], rcond=None)[0]
-    z = np.roots([1.0, -a, -b]).astype(complex)
-    g = np.log(z[np.argmax(np.abs(z))]) / (tu[1] - tu[0])
-    return complex(g.real, abs(g.imag))
-
-
 def growth(ref, lam: complex, V: float, tols) -> list[dict]:
     """Part 2: the fitted linear growth at several tolerances."""
     rows = []
@@ -133,7 +121,7 @@ def growth(ref, lam: complex, V: float, tols) -> list[dict]:
         t0 = 2 * ref.T_c
         off = np.nonzero((t > t0) & (np.abs(y) > 1e-2))[0]
         t1 = t[off[0]] if off.size else t[-1]
-        fit = growth_fit(t, y, t0, t1)
+        fit = growth_rate(t, y, t0, t1)
         sel = (t >= t0) & (t <= t1)
         h = float(np.mean(np.diff(t[sel])))
         img = bdf3_image(lam, h)

@@ -235,11 +235,7 @@ def linear_solvers(cells: int = 40, degree: int = 3, repeats: int = 21) -> list[
         return 1e3 * float(np.median(ts))
 
     def pc_case(name, ctx, M):
-        pc = PETSc.PC().create()
-        pc.setOperators(M, M)
-        pc.setType("python")
-        pc.setPythonContext(ctx)
-        pc.setUp()
+        pc = linsolve.python_pc(ctx, M)
         fac = median(lambda: (M.stateIncrease(), pc.setUp()))
         sol = median(lambda: pc.apply(b, x))
         r = b.duplicate()

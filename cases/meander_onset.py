@@ -23,7 +23,6 @@ eigenvalues at V_c), ``mode.csv`` (the onset eigenvector along the thread), and
 """
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass
 
@@ -43,8 +42,6 @@ from solver.rod.parameters import (
     disc_from,
     thread_from,
 )
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

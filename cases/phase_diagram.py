@@ -24,7 +24,6 @@ bistable bands shaded.
 from __future__ import annotations
 
 import functools
-import logging
 from dataclasses import dataclass
 
 from solver.errors import SolveError
@@ -36,8 +35,6 @@ from solver.rod.parameters import (
     check_belt_params,
     check_height_sweep,
 )
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -74,12 +74,19 @@ def save(fig, path: Path, suptitle: str | None = None, dpi: int = 120, tight: bo
         fig.suptitle(suptitle, fontsize=9)
     if tight:
         fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
+        return write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
+
+
+def write_atomically(path: Path, write) -> Path:
+    """``write(tmp)`` to a temporary file beside ``path``, then renamed onto it (never a half-written file)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path

@@ -10,12 +10,11 @@ All from ``trace.csv``, ``path.csv`` and ``summary.json``.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
-from postprocess.figures import load, pyplot, save
+from postprocess.figures import load, pyplot, save, write_atomically
 from postprocess.gm_plots import COLORS
 
 #: colours of the patterns, and of a move too short to settle
@@ -142,16 +141,11 @@ def plot_animation(folder: Path) -> Path:
     ax.set_title("laying (nozzle: triangle, contact: dot)", fontsize=8)
     fig.tight_layout()
     anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    out = Path(folder) / "laying.gif"
-    tmp = out.with_name(f".laying.tmp-{os.getpid()}.gif")
     try:
-        anim.save(tmp, writer=PillowWriter(fps=12), dpi=72)
-        os.replace(tmp, out)
+        return write_atomically(Path(folder) / "laying.gif", lambda tmp: anim.save(tmp, writer=PillowWriter(fps=12),
+                                                                                   dpi=72))
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
-    return out
 
 
 def plot_corner_comparison(rows: list, path: Path) -> Path:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from solver.numerics.eigen import growth_rate
 from solver.rod.model import Thread
 from solver.rod.problem import Discretisation
 from solver.rod.scenes import belt_io
@@ -65,17 +66,15 @@ def _leading(stab, V) -> complex:
     return stab.spectrum().leading("out", oscillatory=True)
 
 
-def _growth(t, y, t0, t1, n=400) -> complex:
-    """The rate of one growing pair by linear prediction on [t0, t1] (the series resampled uniformly)."""
-    from scipy.interpolate import CubicSpline
-
-    sel = (t >= t0) & (t <= t1)
-    tu = np.linspace(t[sel][0], t[sel][-1], n)
-    yu = CubicSpline(t[sel], y[sel])(tu)
-    a, b = np.linalg.lstsq(np.column_stack([yu[1:-1], yu[:-2]]), yu[2:], rcond=None)[0]
-    z = np.roots([1.0, -a, -b]).astype(complex)
-    lam = np.log(z[np.argmax(np.abs(z))]) / (tu[1] - tu[0])
-    return complex(lam.real, abs(lam.imag))
+def test_growth_rate_of_a_known_series():
+    # exp(lambda t) cos(omega t + phi) on unevenly spaced samples: the fit recovers lambda to
+    # the spline's resampling error (h^4 on 400 points over 8 periods: below 1e-6)
+    rng = np.random.default_rng(3)
+    t = np.sort(rng.uniform(0.0, 25.0, 3000))
+    lam = complex(0.07, 2.0)
+    y = np.exp(lam.real * t) * np.cos(lam.imag * t + 0.4)
+    got = growth_rate(t, y, 0.0, 25.0)
+    assert abs(got - lam) < 1e-6, got
 
 
 def _meanders(ref, V, periods=60.0):
@@ -106,7 +105,7 @@ def test_below_the_onset_the_dragged_thread_grows_at_the_leading_eigenvalue(onse
     assert off.size, np.max(np.abs(y))
     t1 = t[off[0]]
     assert t1 > 6 * ref.T_c, t1 / ref.T_c
-    fit = _growth(t, y, t0, t1)
+    fit = growth_rate(t, y, t0, t1)
     assert abs(fit.real / lam.real - 1) < 0.02, (fit, lam)
     assert abs(fit.imag / lam.imag - 1) < 0.02, (fit, lam)
     # no drift while linear: the lateral motion has no mean, the in-plane position does not move

@@ -107,18 +107,22 @@ MPI_SCRIPT = textwrap.dedent('''
 ''')
 
 
-def test_mpi_with_more_ranks_than_items(tmp_path):
-    prefix = mpirun(3)
-    if prefix is None:
-        pytest.skip("no mpirun")
+def _run_under_mpi(ranks: int, text: str, path, *args) -> list[str]:
+    """Run the script ``text`` (written to ``path``) on ``ranks`` MPI ranks; its REPORT lines (skip without mpirun)."""
     import subprocess
     import sys
-    script = tmp_path / "sweep.py"
-    script.write_text(MPI_SCRIPT)
-    p = subprocess.run([*prefix, sys.executable, str(script), str(tmp_path / "resume")], env=ENV,
-                       capture_output=True, text=True, timeout=120)
+    prefix = mpirun(ranks)
+    if prefix is None:
+        pytest.skip("no mpirun")
+    path.write_text(text)
+    p = subprocess.run([*prefix, sys.executable, str(path), *map(str, args)], env=ENV, capture_output=True,
+                       text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    reports = [ln for ln in p.stdout.splitlines() if ln.startswith("REPORT ")]
+    return [ln for ln in p.stdout.splitlines() if ln.startswith("REPORT ")]
+
+
+def test_mpi_with_more_ranks_than_items(tmp_path):
+    reports = _run_under_mpi(3, MPI_SCRIPT, tmp_path / "sweep.py", tmp_path / "resume")
     assert len(reports) == 1                            # rank 0 only
     r = json.loads(reports[0][7:])
     assert r["size"] == 3
@@ -148,16 +152,7 @@ UNEVEN_SCRIPT = textwrap.dedent('''
 
 
 def test_mpi_hands_out_items_as_ranks_become_free(tmp_path):
-    prefix = mpirun(2)
-    if prefix is None:
-        pytest.skip("no mpirun")
-    import subprocess
-    import sys
-    script = tmp_path / "uneven.py"
-    script.write_text(UNEVEN_SCRIPT)
-    p = subprocess.run([*prefix, sys.executable, str(script)], env=ENV, capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
-    r = json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("REPORT ")][0][7:])
+    r = json.loads(_run_under_mpi(2, UNEVEN_SCRIPT, tmp_path / "uneven.py")[0][7:])
     assert r["values"] == [1.5] + [0.15] * 10
     long_worker = r["workers"][0]
     # the rank with the long item did at most one short one besides; the other did the rest

@@ -49,11 +49,7 @@ def _copy_as(M, mat_type):
 
 
 def _solve_with(ctx, M, b):
-    pc = PETSc.PC().create()
-    pc.setOperators(M, M)
-    pc.setType("python")
-    pc.setPythonContext(ctx)
-    pc.setUp()
+    pc = linsolve.python_pc(ctx, M)
     x = b.duplicate()
     pc.apply(b, x)
     out = x.getArray().copy()
@@ -141,11 +137,7 @@ def test_sparse_lu_grows_its_pattern_when_a_new_nonzero_appears():
     assert ctx.nnz == n and np.allclose(x, np.arange(1.0, n + 1) / 4.0)
     A.setValue(2, 3, 1.0)
     A.assemble()
-    pc = PETSc.PC().create()
-    pc.setOperators(A, A)
-    pc.setType("python")
-    pc.setPythonContext(ctx)
-    pc.setUp()
+    pc = linsolve.python_pc(ctx, A)
     y = b.duplicate()
     pc.apply(b, y)
     dense = _copy_as(A, "dense").getDenseArray()

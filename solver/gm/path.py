@@ -107,11 +107,7 @@ def path_flow(u0, n, hs, v0, acc, a0, om, scale, code, kp, traj):
     in the units of the leg that step belongs to. Returns the final state.
     """
     u = u0.copy()
-    k1 = np.empty(3)
-    k2 = np.empty(3)
-    k3 = np.empty(3)
-    k4 = np.empty(3)
-    w = np.empty(3)
+    k1, k2, k3, k4, w = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)    # RK4 stages, stage state
     traj[0, 0] = u[0]
     traj[0, 1] = u[1]
     traj[0, 2] = u[2]

@@ -7,7 +7,9 @@ r"""Generalised eigenproblems ``A x = lambda B x`` of compiled dolfinx forms (SL
   shift-and-invert (MUMPS), with numerically infinite eigenvalues and inaccurate pairs
   filtered, and a failure raised rather than returned;
 * :func:`sub_pencil` (a block of dofs, e.g. one symmetry family) and
-  :func:`dense_spectrum` (scipy's QZ, for validation on small pencils).
+  :func:`dense_spectrum` (scipy's QZ, for validation on small pencils);
+* :func:`growth_rate`: the rate of the leading mode seen in a time series (linear
+  prediction), to hold a time integration against the pencil's eigenvalue.
 """
 from __future__ import annotations
 
@@ -143,3 +145,22 @@ def dense_spectrum(A, B, cutoff: float = 1e6) -> np.ndarray:
     lam = alpha[fin] / beta[fin]
     lam = lam[np.abs(lam) < cutoff]
     return lam[np.argsort(-lam.real)]
+
+
+def growth_rate(t, y, t0: float, t1: float, n: int = 400) -> complex:
+    """The complex rate of one growing (or decaying) oscillating pair in the series y(t) on [t0, t1].
+
+    The series is resampled uniformly (n points, cubic spline) and fitted by the two-term
+    linear prediction y_k = a y_(k-1) + b y_(k-2) in least squares; the root of largest
+    modulus of z^2 - a z - b is exp(lambda h). Returns lambda with a non-negative imaginary part.
+    """
+    from scipy.interpolate import CubicSpline
+
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    sel = (t >= t0) & (t <= t1)
+    tu = np.linspace(t[sel][0], t[sel][-1], n)
+    yu = CubicSpline(t[sel], y[sel])(tu)
+    a, b = np.linalg.lstsq(np.column_stack([yu[1:-1], yu[:-2]]), yu[2:], rcond=None)[0]
+    z = np.roots([1.0, -a, -b]).astype(complex)
+    lam = np.log(z[np.argmax(np.abs(z))]) / (tu[1] - tu[0])
+    return complex(lam.real, abs(lam.imag))

@@ -44,6 +44,27 @@ def _libpetsc():
         return None
 
 
+def _raw_values(A, get: str, restore: str, n: int):
+    """The n values of ``A`` in place (libpetsc's ``get``/``restore`` pair), or None if refused."""
+    lib = _libpetsc()
+    p = ctypes.POINTER(ctypes.c_double)()
+    if getattr(lib, get)(ctypes.c_void_p(A.handle), ctypes.byref(p)) != 0:
+        return None
+    arr = np.ctypeslib.as_array(p, shape=(n,))
+    getattr(lib, restore)(ctypes.c_void_p(A.handle), ctypes.byref(p))
+    return arr
+
+
+def python_pc(ctx, A) -> PETSc.PC:
+    """A set-up PETSc PC of type python with the context ``ctx`` (a :class:`SparseLU`, ...) on ``A``."""
+    pc = PETSc.PC().create()
+    pc.setOperators(A, A)
+    pc.setType("python")
+    pc.setPythonContext(ctx)
+    pc.setUp()
+    return pc
+
+
 class MatrixReader:
     """Fast read access to the values of a sequential AIJ or BAIJ PETSc matrix (module docstring).
 
@@ -88,22 +109,10 @@ class MatrixReader:
                 self.csr_index = index
 
     def _raw_aij(self, A):
-        lib = _libpetsc()
-        p = ctypes.POINTER(ctypes.c_double)()
-        if lib.MatSeqAIJGetArrayRead(ctypes.c_void_p(A.handle), ctypes.byref(p)) != 0:
-            return None
-        arr = np.ctypeslib.as_array(p, shape=(self.nnz,))
-        lib.MatSeqAIJRestoreArrayRead(ctypes.c_void_p(A.handle), ctypes.byref(p))
-        return arr
+        return _raw_values(A, "MatSeqAIJGetArrayRead", "MatSeqAIJRestoreArrayRead", self.nnz)
 
     def _raw_baij(self, A):
-        lib = _libpetsc()
-        p = ctypes.POINTER(ctypes.c_double)()
-        if lib.MatSeqBAIJGetArray(ctypes.c_void_p(A.handle), ctypes.byref(p)) != 0:
-            return None
-        arr = np.ctypeslib.as_array(p, shape=(self._nblock_values,))
-        lib.MatSeqBAIJRestoreArray(ctypes.c_void_p(A.handle), ctypes.byref(p))
-        return arr
+        return _raw_values(A, "MatSeqBAIJGetArray", "MatSeqBAIJRestoreArray", self._nblock_values)
 
     @property
     def zero_copy(self) -> bool:

@@ -234,18 +234,11 @@ class _State:
         self.move(k, vals)
 
     def mode(self, g: str):
-        if g == "20":
-            self.unit = INCH
-        elif g == "21":
-            self.unit = MM
-        elif g == "90":
-            self.absolute = True
-        elif g == "91":
-            self.absolute = False
-        elif g == "90.1":
-            self.arc_absolute = True
-        elif g == "91.1":
-            self.arc_absolute = False
+        """A modal G word: units (G20, G21), absolute or relative positions (G90, G91) and arc centres (G90.1, G91.1)."""
+        attr, value = {"20": ("unit", INCH), "21": ("unit", MM), "90": ("absolute", True), "91": ("absolute", False),
+                       "90.1": ("arc_absolute", True), "91.1": ("arc_absolute", False)}.get(g, (None, None))
+        if attr is not None:
+            setattr(self, attr, value)
 
     def set_position(self, k: int, vals):
         if "Z" in vals:

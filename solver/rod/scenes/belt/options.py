@@ -61,23 +61,27 @@ class BeltOptions:
             velocity changes, the belt's Poincare section does not apply).
     """
 
+    # -- the time steps
     tol: float = 1e-5
     order: int = 3
+    max_step: float = 0.1
+    # -- the pattern detector
     return_tol: float = 1e-3
     measure_periods: int = 3
     max_crossings: int = 12
     straight_tol: float = 1e-4
+    detect: bool = True
+    # -- the contact's events and the checks of the state
     event_tol: float = 1e-10
     roll_cells: float = 1.0
     heel_tol: float = 1e-5
     roll_speed: float = 5.0
     penetration_tol: float = 1e-3
     tangent_tol: float = 1e-2
-    max_step: float = 0.1
+    # -- the recording and the limits of a run
     snapshots_per_period: int = 20
     max_steps: int = 10**7
     max_retries: int = 6
-    detect: bool = True
 
 
 @dataclass
@@ -99,6 +103,7 @@ class BeltEvent:
     t: float
     s: float
     L_before: float
+    # -- what it laid at once
     laid_length: float = 0.0
     laid_volume: float = 0.0
     hanging_volume_change: float = 0.0

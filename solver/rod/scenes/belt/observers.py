@@ -305,18 +305,24 @@ class PatternDetector:
             c = sim.recorder.contact
             k = bisect.bisect_left(c["t"], t - self.T_c)
             xs, ys = c["x"][k:], c["y"][k:]
-            lat = max(max(xs) - min(xs), max(ys) - min(ys)) / self.R_c
+            lat = (max(ys) - min(ys)) / self.R_c
+            # along the belt the contact carries the integrator's noise through the laying
+            # contact (measured 5e-4..1e-3 R_c a period at tol 1e-5 on a settled straight
+            # thread): it must be still to 100 straight_tol, an in-plane oscillation is far larger
+            along = (max(xs) - min(xs)) / self.R_c
             # the period before: a motion that is still growing (a small kick below the onset
             # of meandering) is not the straight thread, however small it is yet
             k2 = bisect.bisect_left(c["t"], t - 2 * self.T_c)
-            xp, yp = c["x"][k2:k + 1], c["y"][k2:k + 1]
-            lat_prev = max(max(xp) - min(xp), max(yp) - min(yp)) / self.R_c
+            yp = c["y"][k2:k + 1]
+            lat_prev = (max(yp) - min(yp)) / self.R_c
             # crossings of an orbit far smaller than the tolerance are noise around the line
             live = [x for x in self.crossings if x[0] > t - 2 * self.T_c and x[3] > 10 * opt.straight_tol * self.R_c]
-            if len(xs) >= 10 and lat < opt.straight_tol and lat <= lat_prev and not live:
+            if (len(xs) >= 10 and lat < opt.straight_tol and along < 100 * opt.straight_tol and lat <= lat_prev
+                    and not live):
                 self.period = np.nan
                 self.return_distance = lat
-                return "straight", f"the contact stopped moving (lateral range {lat:.1e} R_c over a coiling period)"
+                return "straight", (f"the contact stopped moving (lateral range {lat:.1e} R_c, along the belt "
+                                    f"{along:.1e} R_c over a coiling period)")
         return None
 
     def measured_periods(self, t_end: float) -> None:

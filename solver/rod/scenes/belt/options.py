@@ -33,7 +33,7 @@ class BeltOptions:
             signature).
         max_crossings: the longest period looked for, in section crossings.
         straight_tol: lateral range of the contact over a coiling period (in R_c) below which
-            the thread has settled onto the straight pattern.
+            the thread has settled onto the straight pattern (along the belt: 100 straight_tol).
         event_tol: relative time tolerance of event location (of the step).
         roll_cells: the roll zone, this many of the last cells of the mesh at the contact
             (below the mesh's resolution there): a touch inside it, or a heel lying within

@@ -69,6 +69,32 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+SHORT = {"translated_coiling": "TC", "alternating_loops": "AL", "asymmetric_alternating_loops": "aAL",
+         "W_pattern": "W", "meanders": "M", "asymmetric_meanders": "aM", "straight": "S", "steady_coiling": "C",
+         "not_periodic": "NP", "failed": "FAILED"}
+
+
+def matrix(rows: list[dict]) -> str:
+    """Markdown: a row per belt speed, a column per height; the pattern (short) and f/Omega_c."""
+    Hs = sorted({r["H"] for r in rows})
+    vs = sorted({round(r["v"], 6) for r in rows})
+    at = {(r["H"], round(r["v"], 6)): r for r in rows}
+    out = ["| V/U_c | " + " | ".join(f"H = {H:g}" for H in Hs) + " |", "|---" * (len(Hs) + 1) + "|"]
+    for v in vs:
+        cells = []
+        for H in Hs:
+            r = at.get((H, v))
+            if r is None:
+                cells.append("")
+                continue
+            name = SHORT.get(r["pattern"], r["pattern"])
+            f = r["frequency_over_Omega_c"]
+            td = r["touchdowns_per_period"] or 0.0
+            cells.append(name + ("" if f is None else f" {f:.4f}") + (" *" if td > 0 else ""))
+        out.append(f"| {v:.2f} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def totals(rows: list[dict]) -> str:
     """The grid's verdict in a few lines."""
     walls = np.array([r["wall_s"] for r in rows])
@@ -144,6 +170,7 @@ def main(argv=None) -> int:
             best[key] = r
     rows = list(best.values())
     print(table(rows))
+    print(matrix(rows))
     print(totals(rows))
     return 0
 

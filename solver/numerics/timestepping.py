@@ -189,9 +189,8 @@ class TSIntegrator:
             matrix_type = "aij" if linear_solver in ("petsc", "lu") else "baij"
         self.linear_solver, self.jacobian, self.matrix_type = linear_solver, jacobian, matrix_type
         self.max_age, self.refresh_rate, self.refresh_on_reject = max_age, refresh_rate, refresh_on_reject
-        self.fresh_rate, self.start_kappa = fresh_rate, start_kappa
+        self.fresh_rate = fresh_rate
         self._order = order
-        self._since_restart = 0
         self.shift = fem.Constant(V.mesh, PETSc.ScalarType(1.0))
         du = ufl.TrialFunction(V)
         J = ufl.derivative(F, u, du) + self.shift * ufl.derivative(F, ut, du)
@@ -240,54 +239,19 @@ class TSIntegrator:
             self._atol_vec = self.b.duplicate()
             self._atol_vec.getArray()[:] = np.asarray(atol, dtype=float)
             ts.setTolerances(rtol=rtol, atol=self._atol_vec)
-        prefix = f"belt{id(self)}_"
-        ts.setOptionsPrefix(prefix)
-        opts = PETSc.Options()
-        # LU with quotient minimum degree: on the rod's block-banded Jacobian (2420 dofs, 100
-        # nonzeros a row at 40 P3 cells) its numeric refactorisation measured 11.6 ms
-        # against 23.5 ms with nested dissection (fill 240k against 264k), MUMPS 65 ms
-        merged = {"ts_bdf_order": order, "ts_adapt_type": "basic", "ts_adapt_dt_min": dt_min,
-                  "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
-                  "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton + 4,
-                  "snes_atol": newton_atol * n**0.5, "snes_rtol": 1e-300, "snes_stol": 1e-300,
-                  "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
-                  "pc_factor_mat_ordering_type": "qmd"}
-        merged.update(petsc_options or {})
-        ordering = str(merged["pc_factor_mat_ordering_type"])
-        if linear_solver != "petsc":    # the PC is set below (a python context)
-            for k in ("pc_type", "pc_factor_mat_solver_type", "pc_factor_mat_ordering_type"):
-                merged.pop(k, None)
-        for k, v in merged.items():
-            opts[prefix + k] = v
-        try:
-            ts.setFromOptions()
-            ts.getSNES().setFromOptions()
-            ts.getSNES().getKSP().setFromOptions()
-        except PETSc.Error as e:
-            raise ParameterError(f"PETSc rejected the time-integration options: error code {e.ierr}") from None
-        finally:
-            for k in merged:
-                opts.delValue(prefix + k)
+        ordering = _configure(ts, f"belt{id(self)}_",
+                              _ts_options(order, dt_min, dt_max, max_newton, newton_atol * n**0.5, linear_solver,
+                                          petsc_options))
         if linear_solver != "petsc":
-            from solver.numerics import linsolve
-            if linear_solver in ("lu", "sparse"):
-                self._pc_ctx = linsolve.SparseLU(ordering=ordering, compress=linear_solver == "sparse")
-            else:
-                from solver.numerics.condensed import IntervalLayout
-                self._pc_ctx = linsolve.CondensedPC(IntervalLayout.from_space(V))
+            self._pc_ctx = _python_context(linear_solver, ordering, V)
             pc = ts.getSNES().getKSP().getPC()
             pc.setType(PETSc.PC.Type.PYTHON)
             pc.setPythonContext(self._pc_ctx)
-        self.newton_atol = newton_atol * n**0.5
-        self.newton_kappa = newton_kappa
         self.rtol = rtol
         self._atol_arr = np.broadcast_to(np.asarray(atol, dtype=float), (n,)).copy()
-        #: the weights of Newton's convergence test; unknowns left out of the error control
-        #: (huge atol) still count in it, at the tolerance times their size (see newton_scales)
-        self._newton_atol_arr = self._atol_arr.copy()
-        self._newton = {"dn": None, "f0": None, "rate": 0.5}
-        self._w = np.empty(n)
-        self.ts.getSNES().setConvergenceTest(self._converged)
+        self.newton = NewtonTest(rtol, self._atol_arr, newton_atol * n**0.5, newton_kappa, start_kappa, max_newton,
+                                 starting=lambda: self.steps_since_restart < self._order)
+        self.ts.getSNES().setConvergenceTest(self.newton)
         # TS owns its solution vector; the Function is loaded from it for each assembly and
         # after each step (the callbacks overwrite the Function with stage values)
         self.y = petsc_vec(self.u).copy()
@@ -354,9 +318,9 @@ class TSIntegrator:
         if self._force_refresh:
             return "refresh_forced"
         after, rate = self.refresh_after, self.refresh_rate
-        if self._since_restart < self._order:            # the start's stricter rules (start_kappa)
+        if self.steps_since_restart < self._order:            # the start's stricter rules (start_kappa)
             after, rate = min(after, 3), min(rate, 0.3)
-        if it >= after or (it >= 1 and self._newton["rate"] > rate):
+        if it >= after or (it >= 1 and self.newton.rate > rate):
             return "refresh_slow"
         if self.max_age is not None and self._age >= self.max_age:
             return "refresh_age"
@@ -385,7 +349,7 @@ class TSIntegrator:
                 Jy, Jyt = self._parts
                 self._assemble_matrix(Jy, self.Jy_form, 1.0)
                 self._assemble_matrix(Jyt, self.Jyt_form, 0.0)
-            self._newton["rate"] = self.fresh_rate   # a fresh Jacobian: its rate is not known yet
+            self.newton.rate = self.fresh_rate   # a fresh Jacobian: its rate is not known yet
             self._J_shift = a
             self._age = 0
             self._force_refresh = False
@@ -406,44 +370,6 @@ class TSIntegrator:
         M.zeroEntries()
         self._fp.assemble_matrix(M, form, bcs=self.bcs, diagonal=diagonal)
         M.assemble()
-
-    def _converged(self, snes, it, norms):
-        """Newton's convergence test (see the module docstring)."""
-        R = PETSc.SNES.ConvergedReason
-        xnorm, ynorm, fnorm = norms
-        st = self._newton
-        if not np.isfinite(fnorm):
-            return R.DIVERGED_FNORM_NAN
-        if it == 0:
-            st["f0"], st["dn"], st["f"] = fnorm, None, [fnorm]
-            return R.CONVERGED_FNORM_ABS if fnorm <= self.newton_atol else R.ITERATING
-        if fnorm <= self.newton_atol:
-            return R.CONVERGED_FNORM_ABS
-        x = snes.getSolution().getArray(readonly=True)
-        d = snes.getSolutionUpdate().getArray(readonly=True)
-        w = self._w                         # RMS of d / (atol + rtol |x|), without temporaries
-        np.abs(x, out=w)
-        w *= self.rtol
-        w += self._newton_atol_arr
-        np.divide(d, w, out=w)
-        dn = float(np.sqrt(np.dot(w, w) / w.size))
-        if st["dn"] is not None and st["dn"] > 0:
-            st["rate"] = max(0.2 * st["rate"], dn / st["dn"])
-        st["dn"] = dn
-        rate = st["rate"]
-        st.setdefault("f", []).append(fnorm)
-        if it == 1:
-            st["f"] = [st["f0"], fnorm]
-        # diverging: the updates do not shrink and the residual has not fallen for three
-        # iterations (a first iteration from an inconsistent state may grow before it settles)
-        if it >= 4 and rate >= 0.9 and fnorm >= min(st["f"][-4:-1]):
-            return R.DIVERGED_DTOL
-        kappa = self.newton_kappa if self._since_restart >= self._order else min(self.newton_kappa, self.start_kappa)
-        if rate < 0.9 and fnorm < st["f0"] and dn * rate / (1.0 - rate) <= kappa:
-            return R.CONVERGED_SNORM_RELATIVE
-        if it >= self.max_newton:
-            return R.DIVERGED_MAX_IT
-        return R.ITERATING
 
     # -- stepping ----------------------------------------------------------------------------
     @property
@@ -497,7 +423,6 @@ class TSIntegrator:
         if failed or (rej and self.refresh_on_reject):
             self._force_refresh = True      # a failed Newton solve: the matrix was not good enough
         self._age += 1
-        self._since_restart += 1
         st.t_total += time.perf_counter() - t0
         st.cpu_total += time.process_time() - c0
         if self._pc_ctx is not None:
@@ -510,7 +435,7 @@ class TSIntegrator:
         times its size (e.g. the largest modulus of its field).
         """
         out = np.where(self._atol_arr > 1e9, self.rtol * np.asarray(scales, dtype=float), self._atol_arr)
-        self._newton_atol_arr = np.maximum(out, 1e-300)
+        self.newton.weights = np.maximum(out, 1e-300)
 
     def _load_rate(self) -> None:
         """Put the time derivative of the accepted state into ``ut``.
@@ -550,7 +475,6 @@ class TSIntegrator:
         self.ts.setTimeStep(dt)
         self.ts.restartStep()
         self._force_refresh = True
-        self._since_restart = 0
         self.stats.restarts += 1
         self.steps_since_restart = 0
 
@@ -579,3 +503,108 @@ class TSIntegrator:
         self.b.destroy()
         if self._atol_vec is not None:
             self._atol_vec.destroy()
+
+
+class NewtonTest:
+    """Newton's convergence test of the BDF codes (module docstring), a PETSc SNES convergence test.
+
+    ``weights`` are the error-control weights a_i of the test (atol, or the tolerance times
+    the size of an unknown left out of the error control); ``rate`` is the contraction rate
+    estimated from successive updates (the integrator resets it on a fresh Jacobian);
+    ``starting()`` says whether the strict ``start_kappa`` applies (the first steps after a
+    start or restart).
+    """
+
+    def __init__(self, rtol: float, atol_arr: np.ndarray, newton_atol: float, kappa: float, start_kappa: float,
+                 max_newton: int, starting):
+        self.rtol, self.newton_atol, self.kappa, self.start_kappa = rtol, newton_atol, kappa, start_kappa
+        self.max_newton, self.starting = max_newton, starting
+        self.weights = atol_arr.copy()
+        self.rate = 0.5
+        self._dn = self._f0 = None
+        self._f: list[float] = []
+        self._w = np.empty(atol_arr.size)
+
+    def __call__(self, snes, it, norms):
+        """The SNES reason after iteration ``it`` (ITERATING to go on)."""
+        R = PETSc.SNES.ConvergedReason
+        fnorm = norms[2]
+        if not np.isfinite(fnorm):
+            return R.DIVERGED_FNORM_NAN
+        if it == 0:
+            self._f0, self._dn, self._f = fnorm, None, [fnorm]
+            return R.CONVERGED_FNORM_ABS if fnorm <= self.newton_atol else R.ITERATING
+        if fnorm <= self.newton_atol:
+            return R.CONVERGED_FNORM_ABS
+        x = snes.getSolution().getArray(readonly=True)
+        d = snes.getSolutionUpdate().getArray(readonly=True)
+        w = self._w                         # RMS of d / (atol + rtol |x|), without temporaries
+        np.abs(x, out=w)
+        w *= self.rtol
+        w += self.weights
+        np.divide(d, w, out=w)
+        dn = float(np.sqrt(np.dot(w, w) / w.size))
+        if self._dn is not None and self._dn > 0:
+            self.rate = max(0.2 * self.rate, dn / self._dn)
+        self._dn = dn
+        rate = self.rate
+        self._f = [self._f0, fnorm] if it == 1 else self._f + [fnorm]
+        # diverging: the updates do not shrink and the residual has not fallen for three
+        # iterations (a first iteration from an inconsistent state may grow before it settles)
+        if it >= 4 and rate >= 0.9 and fnorm >= min(self._f[-4:-1]):
+            return R.DIVERGED_DTOL
+        kappa = min(self.kappa, self.start_kappa) if self.starting() else self.kappa
+        if rate < 0.9 and fnorm < self._f0 and dn * rate / (1.0 - rate) <= kappa:
+            return R.CONVERGED_SNORM_RELATIVE
+        if it >= self.max_newton:
+            return R.DIVERGED_MAX_IT
+        return R.ITERATING
+
+
+def _ts_options(order, dt_min, dt_max, max_newton, snes_atol, linear_solver, petsc_options) -> dict:
+    """The PETSc options of the integrator (BDF, basic adaptivity, Newton, LU), the user's on top."""
+    # LU with quotient minimum degree: on the rod's block-banded Jacobian (2420 dofs, 100
+    # nonzeros a row at 40 P3 cells) its numeric refactorisation measured 11.6 ms
+    # against 23.5 ms with nested dissection (fill 240k against 264k), MUMPS 65 ms
+    merged = {"ts_bdf_order": order, "ts_adapt_type": "basic", "ts_adapt_dt_min": dt_min,
+              "ts_adapt_dt_max": dt_max if np.isfinite(dt_max) else 1e300,
+              "snes_type": "newtonls", "snes_linesearch_type": "basic", "snes_max_it": max_newton + 4,
+              "snes_atol": snes_atol, "snes_rtol": 1e-300, "snes_stol": 1e-300,
+              "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
+              "pc_factor_mat_ordering_type": "qmd"}
+    merged.update(petsc_options or {})
+    merged["_ordering"] = str(merged["pc_factor_mat_ordering_type"])
+    if linear_solver != "petsc":    # the PC is a python context (set by the integrator)
+        for k in ("pc_type", "pc_factor_mat_solver_type", "pc_factor_mat_ordering_type"):
+            merged.pop(k, None)
+    return merged
+
+
+def _configure(ts, prefix: str, merged: dict) -> str:
+    """Set the options ``merged`` on ``ts``, its SNES and KSP (under ``prefix``, removed after); the LU ordering."""
+    from solver.errors import ParameterError
+
+    ordering = merged.pop("_ordering")
+    ts.setOptionsPrefix(prefix)
+    opts = PETSc.Options()
+    for k, v in merged.items():
+        opts[prefix + k] = v
+    try:
+        ts.setFromOptions()
+        ts.getSNES().setFromOptions()
+        ts.getSNES().getKSP().setFromOptions()
+    except PETSc.Error as e:
+        raise ParameterError(f"PETSc rejected the time-integration options: error code {e.ierr}") from None
+    finally:
+        for k in merged:
+            opts.delValue(prefix + k)
+    return ordering
+
+
+def _python_context(linear_solver: str, ordering: str, V):
+    """The python PC context of ``linear_solver`` ("lu", "sparse" or "condensed") on the space V."""
+    from solver.numerics import linsolve
+    if linear_solver in ("lu", "sparse"):
+        return linsolve.SparseLU(ordering=ordering, compress=linear_solver == "sparse")
+    from solver.numerics.condensed import IntervalLayout
+    return linsolve.CondensedPC(IntervalLayout.from_space(V))

@@ -234,7 +234,7 @@ class _State:
         self.move(k, vals)
 
     def mode(self, g: str):
-        """A modal G word: units (G20, G21), absolute or relative positions (G90, G91) and arc centres (G90.1, G91.1)."""
+        """A modal G word: units (G20, G21), absolute or relative moves (G90, G91), arc centres (G90.1, G91.1)."""
         attr, value = {"20": ("unit", INCH), "21": ("unit", MM), "90": ("absolute", True), "91": ("absolute", False),
                        "90.1": ("arc_absolute", True), "91.1": ("arc_absolute", False)}.get(g, (None, None))
         if attr is not None:

@@ -52,6 +52,7 @@ CONFIGS = {
     "lu aij": {"linear_solver": "lu", "matrix_type": "aij"},
     "lu baij": {"linear_solver": "lu", "matrix_type": "baij"},
     "sparse (default)": {},
+    "sparse, newton_kappa 0.3": {"newton_kappa": 0.3},
     "sparse rcm": {"petsc_options": {"pc_factor_mat_ordering_type": "rcm"}},
     "condensed": {"linear_solver": "condensed"},
     "sparse split": {"jacobian": "split"},

@@ -17,8 +17,8 @@ seed's Fig. 3, and a tabulated law.
 
 Without ``--runs`` the case runs the belt simulations itself: translated coiling of the
 thread ``--H``, ``--a0``, ``--U0`` (default the seed's H = 0.6) at the belt speeds
-``--v-list`` (V/U_c, default 0.05, 0.1, 0.15, 0.2; at H = 0.6 the run at 0.3 touches down
-after the start-up and then chatters between rolls and unsticks, see docs/belt.md), each from
+``--v-list`` (V/U_c, default the seed's range: 0.05 to 0.40 in steps of 0.05; where the
+loops touch down the contact model lays arches and rolls and the run goes on), each from
 the steady coil as ``belt`` does, measured on ``--measure-periods`` periods
 (:func:`solver.studies.kappa_runs.belt_runs`); their folders are kept under ``runs/`` of the
 results folder. A run that does not settle onto translated coiling is left out of the fit
@@ -58,7 +58,7 @@ class KappaFitParams(BeltThreadParams):
     H: float = param(0.6, "fall height (the seed fits at 0.6)", LEN, range=Range(0.2, 2.0, False, False))
     runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...), instead of "
                              "simulating", optional=True)
-    v_list: str = param("0.05,0.1,0.15,0.2", "belt speeds V/U_c of the simulated translated-coiling runs, "
+    v_list: str = param("0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4", "belt speeds V/U_c of the simulated translated-coiling runs, "
                         "comma-separated, each in (0, 0.4]")
     periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
     measure_periods: int = param(6, "periods of each run the fit uses", range=Range(1, 100, False, False))

@@ -169,6 +169,10 @@ class Recorder:
                       "w": float(ck["acc_w"])} if "acc_z" in ck else {"z": None})
 
 
+#: coiling periods without a crossing after which the section line is moved
+STALE_PERIODS = 8.0
+
+
 class PatternDetector:
     """The contact orbit's section, its periodicity and its name (see the module docstring)."""
 
@@ -217,13 +221,15 @@ class PatternDetector:
         if t >= self._next_section_check:
             self._next_section_check = t + 0.25 * self.T_c
             # the first line: the mean of y over the coiling period after the ramp (and at
-            # least one period after the start); later ones over the last two periods, when the
-            # orbit has not crossed the line for 3 T_c
+            # least one period after the start); later ones over the last four periods, when
+            # the orbit has not crossed the line for STALE_PERIODS T_c (longer than the longest
+            # pattern period: alternating loops cross the line once a period, 3.7 T_c at
+            # 0.6 U_c, H = 1, and a shorter rule moved the line before every second crossing)
             settle = self.t0 + max(sim.belt.ramp_end - self.t0, self.T_c)
-            want = self.T_c if self.section is None else 2 * self.T_c
+            want = self.T_c if self.section is None else 4 * self.T_c
             span = min(want, t - settle)
             last = self.crossings[-1][0] if self.crossings else self._section_set
-            stale = self.section is not None and last < t - 3 * self.T_c
+            stale = self.section is not None and last < t - STALE_PERIODS * self.T_c
             if span >= want - 1e-12 and (self.section is None or stale):
                 k = bisect.bisect_left(c["t"], t - span)
                 self.section = (self._ycum[-1] - self._ycum[k]) / (t - c["t"][k])

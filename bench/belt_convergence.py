@@ -1,7 +1,7 @@
 """Converged answers where the thread touches down: the belt scene at three resolutions.
 
-    python bench/belt_convergence.py [--H 1.0] [--v 0.30,0.35,0.60] [--levels 24:1e-4,40:1e-5,64:1e-6]
-                                     [--periods 60] [--out bench/results/belt_convergence.jsonl]
+    python bench/belt_convergence.py [--H 1.0] [--v 0.30,0.35,0.60] [--levels 40:1e-5,56:3e-6,80:1e-6]
+                                     [--periods 120] [--out bench/results/belt_convergence.jsonl]
 
 Each speed is run from the coil (independent starts, as `belt`) at every level (cells and
 tolerance refined together); the frequency, wavelength and amplitude of each level, their
@@ -60,8 +60,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--H", type=float, default=1.0)
     ap.add_argument("--v", default="0.30,0.35,0.60")
-    ap.add_argument("--levels", default="24:1e-4,40:1e-5,64:1e-6")
-    ap.add_argument("--periods", type=float, default=60.0)
+    ap.add_argument("--levels", default="40:1e-5,56:3e-6,80:1e-6")
+    ap.add_argument("--periods", type=float, default=120.0)
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "belt_convergence.jsonl"))
     a = ap.parse_args(argv)
     levels = [(int(c), float(t)) for c, t in (x.split(":") for x in a.levels.split(","))]

@@ -43,7 +43,7 @@ def _resampled(c, key, t0, n=4000):
 def test_still_belt_settles_onto_steady_coiling_at_the_integrators_order(coil20):
     ref = coil20
     out = {}
-    for tol in (1e-3, 3e-4, 1e-4, 1e-8):
+    for tol in (1e-3, 3e-5, 1e-5, 3e-6, 1e-8):
         sim, run = belt_io.run_belt(ref, 0.0, options=BeltOptions(tol=tol, order=3), perturbation=1e-6,
                                     t_max=30 * ref.T_c)
         assert run.pattern == "steady_coiling" and run.periodic, (tol, run.reason)
@@ -60,15 +60,18 @@ def test_still_belt_settles_onto_steady_coiling_at_the_integrators_order(coil20)
     assert abs(fine["R"] / ref.R_c - 1) < 1e-5, fine
     assert abs(fine["U"] / ref.U_c - 1) < 1e-5, fine
     # the time error of the orbit (its radius) against the mean step: BDF3, order 3 (+-0.7
-    # for the variable steps and the starting steps at lower order; measured 2.85)
-    tols = (1e-3, 3e-4, 1e-4)
+    # for the variable steps and the starting steps at lower order; measured 3.1). Not at
+    # tol >= 1e-4: there the tangent check (|d| - 1 within 1e-2) rejects steps the error test
+    # accepted (31 restarts at BDF1 in 8 periods at tol 1e-3), so the step no longer follows
+    # the tolerance; tol 1e-3 is kept above for the pattern and the volume balance
+    tols = (3e-5, 1e-5, 3e-6)
     h = [out[t]["h"] for t in tols]
     err = [abs(out[t]["R"] - fine["R"]) for t in tols]
     p = fitted_order(h, err)
     assert 2.3 < p < 3.8, (h, err, p)
     # the volume balance holds to the integration tolerance (10 tol: the laid volume is a
     # time integral with the same local error control)
-    for t in tols:
+    for t in (1e-3, *tols):
         assert out[t]["mass"] < 10 * t, out[t]
 
 

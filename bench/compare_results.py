@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 #: Quantities that differ between any two runs by design (clock, provenance).
-SKIP = re.compile(r"(^|\.)(wall_time_s|timings_s|.*_time_s|.*_wall_s|build_and_jit_s|date|commit|versions?|"
+SKIP = re.compile(r"(^|\.)(wall_time_s|timings_s|.*_time_s|.*_wall_s|cpu_time.*|build_and_jit_s|date|commit|versions?|"
                   r"host|python|elapsed.*)(\.|$)")
 #: Solver diagnostics whose values are round-off by nature (Newton residuals, the error of
 #: an identity, a spread that is zero in exact arithmetic): shown, not judged.

@@ -172,9 +172,10 @@ def test_ramp_refines_a_transition_between_its_bracketing_runs_and_reproduces_it
             assert t["hi"] - t["lo"] <= 2 * 0.025 + 1e-9
             # the runs at the two ends of the final bracket have the two patterns (from the near side)
             near, far = (t["lo"], t["hi"]) if d == "up" else (t["hi"], t["lo"])
-            at = {float(v): p for dd, v, p in zip(ramp_csv["direction"], ramp_csv["V_over_U_c"], ramp_csv["pattern"])
-                  if dd == d}
-            assert at[near] == t["from"] and at[far] == t["to"], (t, at)
+            # (the speeds as the CSV writes them: 0.95, not the bisection's 0.9500000000000001)
+            at = {round(float(v), 9): p for dd, v, p in zip(ramp_csv["direction"], ramp_csv["V_over_U_c"],
+                                                            ramp_csv["pattern"]) if dd == d}
+            assert at[round(near, 9)] == t["from"] and at[round(far, 9)] == t["to"], (t, at)
             checked += 1
     assert checked >= 1
     # run again: the same runs, the same patterns, the same numbers

@@ -40,6 +40,9 @@ from solver.framework import registry
 from solver.framework.params import ParameterError, Range, as_dict, param
 from solver.rod.parameters import RampParams, check_belt_params, disc_from, thread_from
 
+#: the most belt speeds of one ramp direction (a day of runs at a few seconds each)
+MAX_SPEEDS = 1000
+
 
 @dataclass(frozen=True)
 class BeltRampParams(RampParams):
@@ -61,6 +64,13 @@ def check(p: BeltRampParams) -> None:
     if not p.v_max > p.v_min:
         raise ParameterError(f"--v-max must exceed --v-min, got {p.v_max} and {p.v_min}")
     from solver.studies.ramp import schedule
+    # the schedule is built before anything runs: a step far too fine would fill the memory
+    for name, step, span in (("--dv", p.dv, p.v_max - p.v_min),
+                             ("--fine-dv", p.fine_dv, (p.fine_window[1] - p.fine_window[0]) if len(p.fine_window) == 2
+                              else 0.0)):
+        if span / step > MAX_SPEEDS:
+            raise ParameterError(f"{name}: at most {MAX_SPEEDS} speeds a ramp, got {span / step:.3g} "
+                                 f"(step {step:g} over {span:g} U_c)")
     if p.fine_window and len(p.fine_window) != 2:
         raise ParameterError(f"--fine-window: give lo,hi, got {p.fine_window}")
     try:

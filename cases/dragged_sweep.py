@@ -46,7 +46,8 @@ class DraggedSweepParams(ThreadParams, DiscParams):
     meanders_at: tuple[float, ...] = param((0.6, 0.9), "belt speeds below V_c (V_c < U_c: units of U_c) for "
                                            "nonlinear quasi-static runs whose time-averaged a(z) joins the "
                                            "comparison ('' = none)", range=Range(0, 1, True, True), allow_empty=True)
-    meander_time: float = param(60.0, "duration of each nonlinear run", "(nu/g^2)^(1/3)", range=POSITIVE)
+    meander_time: float = param(60.0, "duration of each nonlinear run", "(nu/g^2)^(1/3)",
+                                range=Range(0, 1e5, False, True))
     plots: bool = param(True, "write the PNG pictures")
 
 

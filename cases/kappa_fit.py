@@ -58,8 +58,8 @@ class KappaFitParams(BeltThreadParams):
     H: float = param(0.6, "fall height (the seed fits at 0.6)", LEN, range=Range(0.2, 2.0, False, False))
     runs: str | None = param(None, "belt results folders to fit, comma-separated (DIR1,DIR2,...), instead of "
                              "simulating", optional=True)
-    v_list: str = param("0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4", "belt speeds V/U_c of the simulated translated-coiling runs, "
-                        "comma-separated, each in (0, 0.4]")
+    v_list: str = param("0.05,0.1,0.15,0.2,0.25,0.3,0.35,0.4",
+                        "belt speeds V/U_c of the simulated translated-coiling runs, comma-separated, each in (0, 0.4]")
     periods: float = param(40.0, "longest run at one speed, in coiling periods", range=Range(1, 1e4, False, False))
     measure_periods: int = param(6, "periods of each run the fit uses", range=Range(1, 100, False, False))
     tol: float = param(1e-5, "relative local error tolerance of the time steps", range=Range(1e-10, 1e-2, False, False))
@@ -157,7 +157,13 @@ def write_results(out: Path, fit, p: KappaFitParams, wall: float) -> dict:
                                             kappa_table=tab.law(sm.r, sm.phi), collapse=fit.collapse_y))
     write_columns(out / TABLE_FILE, dict(r=tab.r, phi=tab.phi, kappa=tab.kappa))
     write_json(out / "params.json", as_dict(p))
-    run_rows = [dict(folder=r.source, V_over_U_c=r.V_over_U_c, pattern=r.pattern, period=r.period,
+    def shown(src):
+        # a run simulated here lives under runs/ of this folder: named relative to it (the
+        # folder being written is a temporary one until the case ends)
+        q = Path(src)
+        return str(q.relative_to(out)) if q.is_relative_to(out) else str(src)
+
+    run_rows = [dict(folder=shown(r.source), V_over_U_c=r.V_over_U_c, pattern=r.pattern, period=r.period,
                      measure_from=r.measure_from, samples=int(np.sum(sm.run == j)), b=fit.b_per_run[j],
                      trace_check=fit.trace_checks[j]) for j, r in enumerate(runs)]
     summary = dict(

@@ -62,6 +62,12 @@ class Terminated(KeyboardInterrupt):
 class _OneLineParser(argparse.ArgumentParser):
     """argparse that reports errors on one line and exits with status 2."""
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # argparse takes "-1e-3" for an option (its matcher knows -1 and -.5 only): negative
+        # numbers in exponent form are values too, so that the range check names the flag
+        self._negative_number_matcher = _NUMBER
+
     def error(self, message):
         raise ParameterError(message)
 

@@ -38,6 +38,18 @@ def test_schedule_and_intervals_in_gm_sweep_format():
 
 
 @pytest.mark.slow
+def test_a_ramp_step_too_fine_is_refused_before_its_schedule_is_built():
+    # 1.2e7 speeds would be built (and the memory filled) before the first run: refused at once
+    from solver.case import parse_case_args
+    from solver.errors import ParameterError
+    from solver.framework import registry
+    registry.discover()
+    with pytest.raises(ParameterError, match="--dv: at most 1000 speeds"):
+        parse_case_args(registry.get("belt_ramp"), ["--dv", "1e-7"])
+    with pytest.raises(ParameterError, match="--fine-dv"):
+        parse_case_args(registry.get("belt_ramp"), ["--fine-window", "0.5,0.6", "--fine-dv", "1e-6"])
+
+
 def test_ramp_names_the_patterns_of_independent_runs(tmp_path):
     """A ramp 0 -> 0.15 -> 0 U_c at H = 1 against a belt run at 0.15 U_c from the standard start."""
     common = ["--cells", "20", "--no-progress", "--no-plots"]

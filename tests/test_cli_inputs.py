@@ -43,6 +43,8 @@ def _bad_values(f) -> list[str]:
     if rng is not None:
         if not rng.contains(-1.0):
             vals.append("-1")
+        if t in (int, float) and not rng.contains(-1e-3):
+            vals.append("-1e-3")                         # argparse alone would take it for a flag
         if math.isfinite(rng.hi):
             vals.append(repr(rng.hi * 10 + 1))
         if math.isfinite(rng.lo) and rng.lo_open:

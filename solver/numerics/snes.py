@@ -137,8 +137,8 @@ class SNESSolver:
             bad = {k: v for k, v in merged.items() if k not in DEFAULT_OPTIONS or DEFAULT_OPTIONS[k] != v}
             given = " ".join(f"-{k} {v}".strip() for k, v in bad.items() if k != "snes_atol")
             raise self._ParameterError(f"PETSc rejected the options ({given or 'defaults'}): error code "
-                                       f"{e.ierr}; see 'python -m solver.case <case> -help' for PETSc's "
-                                       "own list") from None
+                                       f"{e.ierr}; PETSc's own list of options: its manual pages "
+                                       "(https://petsc.org/release/manualpages/)") from None
         finally:
             # PETSc's options database holds at most 512 entries per process: once SNES has
             # read its options, remove them, or a long sweep or test session of many solvers

@@ -197,7 +197,7 @@ def check_height_range(p) -> None:
 
 def check_height_sweep(p, n_heights: int) -> None:
     """Cross-field rules of a sweep over --H-min..--H-max in parallel: ordered ends, --workers or mpirun."""
-    if n_heights > 1:
+    if n_heights > 1 or "H_max" in P.given(p):
         check_height_range(p)
     from solver.framework import parallel
     ranks = parallel.world()[2]

@@ -250,3 +250,32 @@ def test_table_recovers_a_correction_where_the_data_are(orbs):
     assert len(TABLE_EXPONENTS) == tab.correction.shape[0] and tab.correction.shape[1] == 4
     with pytest.raises(ValueError, match="modes"):
         table_law(sm, modes=13)
+
+
+def test_a_stuck_contact_and_the_instants_after_events_are_left_out_of_the_fit(orbs, tmp_path):
+    # exact synthetic runs, then samples that are not the laying contact's law get a wrong
+    # curvature: a stretch marked stuck (laying = 0) and the instants just after an event;
+    # the fit must not see them (b to round-off, as on the clean data)
+    from solver.framework.results import read_csv, write_columns
+    from solver.studies.kappa import EVENT_GAP, fit_folders
+    paths = ks.make_runs(tmp_path / "runs", b=B_TRUE, orbs=orbs, periods=4, steps=200)
+    T_c = 2 * math.pi * ks.R_C / ks.U_C
+    for p in paths:
+        c = read_csv(p / "contact.csv")
+        t = np.asarray(c["t"], float)
+        n = t.size
+        laying = np.ones(n)
+        stuck = slice(n // 3, n // 3 + 40)
+        laying[stuck] = 0.0
+        t_ev = float(t[2 * n // 3])
+        after = (t >= t_ev) & (t < t_ev + EVENT_GAP * T_c)
+        assert after.sum() >= 2
+        kap = np.asarray(c["kappa"], float).copy()
+        kap[stuck] = 40.0
+        kap[after] = -40.0
+        write_columns(p / "contact.csv", {**{k: np.asarray(v, float) for k, v in c.items()}, "kappa": kap,
+                                          "laying": laying})
+        (p / "events.csv").write_text("kind,t,s,L_before,laid_length,laid_volume,hanging_volume_change,press\n"
+                                      f"touchdown,{t_ev!r},1,1,0,0,0,0\n")
+    fit = fit_folders(paths)
+    assert abs(fit.fit.b - B_TRUE) < 1e-10 and fit.fit.rms < 1e-9, (fit.fit.b, fit.fit.rms)

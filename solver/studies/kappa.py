@@ -74,6 +74,8 @@ CONTACT_COLUMNS = ("t", "r", "phi", "kappa")
 TRACE_COLUMNS = ("t_laid", "x", "y")
 #: fewest samples a run must have in its periodic window
 MIN_SAMPLES = 20
+#: coiling periods after a contact event (touchdown, roll, stick, unstick) left out of the fit
+EVENT_GAP = 0.05
 #: powers of r of the tabulated law's correction (sqrt(r) at the axis, as the seed's law)
 TABLE_EXPONENTS = (0.5, 1.5)
 #: relative ridge penalty of the correction's coefficients (scale: the mean diagonal of the
@@ -484,10 +486,18 @@ class BeltRun:
     trace: tuple | None = None
     source: str = ""
     note: str = ""
+    #: the samples of a laying contact away from contact events (None: all)
+    laying: np.ndarray | None = None
 
     def window(self) -> np.ndarray:
-        """Mask of the samples in the periodic window ``t >= measure_from``."""
-        return self.t >= self.measure_from
+        """Mask of the samples in the periodic window ``t >= measure_from`` where the contact lays.
+
+        The law is the laying contact's: a stuck contact (a material point carried by the
+        belt after a touchdown or a stick) and the instants right after a contact event
+        (:data:`EVENT_GAP` coiling periods, the new contact's start) are left out.
+        """
+        m = self.t >= self.measure_from
+        return m if self.laying is None else m & self.laying
 
     def block_time(self) -> float:
         """Length of the uncertainty blocks: the pattern's period, else the coiling period."""
@@ -546,7 +556,7 @@ def read_summary(folder: Path, case: str) -> dict:
     return summ
 
 
-def _columns(path: Path, need: Sequence[str], where: str) -> dict:
+def _columns(path: Path, need: Sequence[str], where: str, optional: Sequence[str] = ()) -> dict:
     from solver.framework.results import read_csv
     if not path.is_file():
         raise ValueError(f"{where}: no {path.name}")
@@ -558,7 +568,7 @@ def _columns(path: Path, need: Sequence[str], where: str) -> dict:
     if miss:
         raise ValueError(f"{where}: {path.name} has no column {', '.join(miss)}")
     out = {}
-    for c in need:
+    for c in (*need, *(o for o in optional if o in cols)):
         a = cols[c]
         if a.dtype == object or not np.all(np.isfinite(a)):
             raise ValueError(f"{where}: {path.name} column {c} must hold finite numbers")
@@ -591,7 +601,7 @@ def read_belt_run(folder) -> BeltRun:
     thread = {k: dim.get(k, prm.get(k)) for k in ("H", "a0", "U0")}
     if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in thread.values()):
         raise ValueError(f"{where}: summary.json params must give H, a0 and U0, got {thread}")
-    c = _columns(folder / "contact.csv", CONTACT_COLUMNS, where)
+    c = _columns(folder / "contact.csv", CONTACT_COLUMNS, where, optional=("laying",))
     if np.any(np.diff(c["t"]) < 0):
         raise ValueError(f"{where}: contact.csv times must not decrease")
     # a contact event (a touchdown's cut, a roll) records the contact before and after it at
@@ -600,7 +610,8 @@ def read_belt_run(folder) -> BeltRun:
     c = {k: v[keep] for k, v in c.items()}
     if np.any(c["r"] < 0):
         raise ValueError(f"{where}: contact.csv has r < 0")
-    n = int(np.sum(c["t"] >= t0))
+    laying = _laying_mask(folder, c, 2 * math.pi / Om, where)
+    n = int(np.sum((c["t"] >= t0) & (laying if laying is not None else True)))
     if n < MIN_SAMPLES:
         raise ValueError(f"{where}: {n} contact samples after measure_from = {t0:g}, need at least {MIN_SAMPLES}")
     trace, note = None, ""
@@ -612,7 +623,25 @@ def read_belt_run(folder) -> BeltRun:
         except ValueError as e:
             note = f"{e}: no trace cross-check"
     return BeltRun(vr, R_c, U_c, Om, str(summ.get("pattern", "")), per, t0, thread,
-                   c["t"], c["r"], c["phi"], c["kappa"], trace, where, note)
+                   c["t"], c["r"], c["phi"], c["kappa"], trace, where, note, laying)
+
+
+def _laying_mask(folder: Path, c: dict, T_c: float, where: str) -> np.ndarray | None:
+    """Samples where the contact lays, EVENT_GAP T_c clear of every event (None: no laying column)."""
+    from solver.framework.results import read_csv
+    lay = c.get("laying")
+    if lay is None:
+        return None
+    m = np.asarray(lay) > 0.5
+    ev = folder / "events.csv"
+    if ev.is_file():
+        try:
+            te = np.atleast_1d(np.asarray(read_csv(ev).get("t", []), float))
+        except (OSError, ValueError, StopIteration, IndexError) as e:
+            raise ValueError(f"{where}: events.csv cannot be read ({e})") from None
+        for t_e in te:
+            m &= ~((c["t"] >= t_e) & (c["t"] < t_e + EVENT_GAP * T_c))
+    return m
 
 
 def _trapezoid_weights(t: np.ndarray) -> np.ndarray:

@@ -77,7 +77,7 @@ def run(p: PhaseDiagramParams, ctx: registry.RunContext) -> dict:
     fn = functools.partial(phase.compute_height, params_type=PhaseDiagramParams, params=params,
                            petsc_options=ctx.petsc_options, resume_dir=ctx.resume_dir)
     sweep = parallel.run_items(fn, [float(h) for h in Hs], workers=p.workers, resume_dir=ctx.resume_dir,
-                               fingerprint={"params": params, "petsc": ctx.petsc_options,
+                               fingerprint={"params": phase.identity(params), "petsc": ctx.petsc_options,
                                             "scene": scene_version()},
                                catch=(SolveError, ValueError), progress=ctx.progress, desc="phase_diagram")
     if sweep is None:

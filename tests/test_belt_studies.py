@@ -245,7 +245,8 @@ def test_phase_diagram_resumes_and_runs_under_mpi(tmp_path):
     rc, err = terminate_when([*PD, "--out", str(work / "pd")], lambda: _journal_runs(work / ".pd.resume") >= 3,
                              wait=900)
     assert rc == 143, err
-    again = run_case(*PD, out=work / "pd", timeout=1800)
+    # resumed with another number of workers (not part of the runs' identity): still replayed
+    again = run_case(*PD, "--workers", "2", out=work / "pd", timeout=1800)
     assert again.returncode == 0, again.stderr
     s2 = json.loads((work / "pd" / "summary.json").read_text())
     assert s2["replayed_runs"] >= 3

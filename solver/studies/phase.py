@@ -33,6 +33,15 @@ def height_key(H: float) -> str:
     return f"{round(float(H), 10):g}"
 
 
+#: parameters that do not change a height's runs (a resume with other values replays them)
+NOT_IDENTITY = ("workers", "plots")
+
+
+def identity(params: dict) -> dict:
+    """The parameters that identify a height's runs (for the resume journal)."""
+    return {k: v for k, v in params.items() if k not in NOT_IDENTITY}
+
+
 def compute_height(H: float, cache: dict, *, params_type, params: dict, petsc_options: dict | None = None,
                    resume_dir: Path | None = None) -> dict:
     """One height: the steady coil, the ramps up and down with their transitions, the rows.
@@ -63,7 +72,7 @@ def compute_height(H: float, cache: dict, *, params_type, params: dict, petsc_op
                          wait_periods=p.wait_periods, ramp_periods=p.ramp_periods, perturbation=p.perturbation,
                          petsc_options=petsc_options, profiles=False)
     folder = None if resume_dir is None else Path(resume_dir) / f"height-{height_key(H)}"
-    journal = journaled(run_at, folder, {"H": float(H), "params": params, "petsc": petsc_options})
+    journal = journaled(run_at, folder, {"H": float(H), "params": identity(params), "petsc": petsc_options})
     ramps = up_down(journal, speeds(p.v_min, p.v_max, p.v_points), down=True, tol=p.refine_tol or None)
     rows = []
     for r in table_rows(ramps):

@@ -50,6 +50,7 @@ def test_a_ramp_step_too_fine_is_refused_before_its_schedule_is_built():
         parse_case_args(registry.get("belt_ramp"), ["--fine-window", "0.5,0.6", "--fine-dv", "1e-6"])
 
 
+@pytest.mark.slow
 def test_ramp_names_the_patterns_of_independent_runs(tmp_path):
     """A ramp 0 -> 0.15 -> 0 U_c at H = 1 against a belt run at 0.15 U_c from the standard start."""
     common = ["--cells", "20", "--no-progress", "--no-plots"]

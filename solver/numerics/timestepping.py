@@ -140,7 +140,8 @@ class TSIntegrator:
         shift_tol: refresh when the shift changed by more than this fraction.
         petsc_options: extra options (e.g. ``{"ts_bdf_order": 3}``), applied last.
         at_time: called with t before every assembly (time-dependent data: set Constants).
-        linear_solver: ``"petsc"``, ``"lu"``, ``"sparse"`` or ``"condensed"`` (module docstring).
+        linear_solver: ``"petsc"``, ``"lu"``, ``"sparse"`` or ``"condensed"`` (module docstring);
+            None: :func:`default_linear_solver` ("sparse" on PETSc 3.18, else "petsc").
         jacobian: ``"combined"`` or ``"split"`` (module docstring).
         matrix_type: ``"aij"`` or ``"baij"`` (default: ``aij`` with ``"petsc"`` and ``"lu"``, else
             ``baij``).
@@ -165,7 +166,7 @@ class TSIntegrator:
     def __init__(self, F, u, ut, bcs, *, rtol: float = 1e-6, atol=1e-6, order: int = 2, dt0: float = 1e-3,
                  dt_min: float = 1e-10, dt_max: float = np.inf, newton_atol: float = 1e-10, max_newton: int = 8,
                  refresh_after: int = 4, shift_tol: float = 0.3, petsc_options=None, at_time=None,
-                 newton_kappa: float = 0.1, linear_solver: str = "sparse", jacobian: str = "combined",
+                 newton_kappa: float = 0.1, linear_solver: str | None = None, jacobian: str = "combined",
                  matrix_type: str | None = None, max_age: int | None = None, refresh_rate: float = 0.5,
                  lifting: str = "auto", refresh_on_reject: bool = False, fresh_rate: float = 0.05,
                  start_kappa: float = 0.1):
@@ -175,6 +176,8 @@ class TSIntegrator:
         from solver.errors import ParameterError
         from solver.numerics.fem_compat import petsc as fpetsc
 
+        if linear_solver is None:
+            linear_solver = default_linear_solver()
         for name, val, allowed in (("linear_solver", linear_solver, LINEAR_SOLVERS), ("jacobian", jacobian, JACOBIANS),
                                    ("matrix_type", matrix_type, (*MATRIX_TYPES, None))):
             if val not in allowed:
@@ -559,6 +562,18 @@ class NewtonTest:
         if it >= self.max_newton:
             return R.DIVERGED_MAX_IT
         return R.ITERATING
+
+
+#: the PETSc versions on which the python sparse LU (linsolve.SparseLU on the true nonzeros)
+#: is validated: Debian 12's 3.18. On Debian 13's 3.22 its factors were wrong (a backward
+#: error of 2e-6 instead of 1e-16, tests/test_timestepping.py in CI), not yet understood
+SPARSE_LU_PETSC = ((3, 18), (3, 19))
+
+
+def default_linear_solver() -> str:
+    """"sparse" on the PETSc versions where it is validated (SPARSE_LU_PETSC), else PETSc's own LU."""
+    v = tuple(PETSc.Sys.getVersion()[:2])
+    return "sparse" if SPARSE_LU_PETSC[0] <= v < SPARSE_LU_PETSC[1] else "petsc"
 
 
 def _ts_options(order, dt_min, dt_max, max_newton, snes_atol, linear_solver, petsc_options) -> dict:

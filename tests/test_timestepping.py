@@ -36,9 +36,17 @@ def belt_matrix():
     sim.start_coiling(ref.problem, 1e-3, ramp=1.0)
     for _ in range(12):
         sim.integ.step()
-    assert sim.integ.stats.jacobians >= 1 and sim.integ.A.getType() == "seqbaij"
+    # BAIJ with the python sparse LU (the default on PETSc 3.18), AIJ with PETSc's LU elsewhere
+    assert sim.integ.stats.jacobians >= 1
+    assert sim.integ.A.getType() == ("seqbaij" if timestepping.default_linear_solver() == "sparse" else "seqaij")
     yield sim
     sim.integ.destroy()
+
+
+def _baij(sim):
+    """The belt Newton matrix as BAIJ (the integrator's own, or a converted copy)."""
+    A = sim.integ.A
+    return A if A.getType() == "seqbaij" else _copy_as(A, "baij")
 
 
 def _copy_as(M, mat_type):
@@ -67,7 +75,7 @@ needs_sparse = pytest.mark.skipif(not SPARSE_VALIDATED, reason="the python spars
 
 @needs_sparse
 def test_linear_solvers_equal_petsc_lu_to_round_off_on_a_belt_jacobian(belt_matrix):
-    Ab = belt_matrix.integ.A
+    Ab = _baij(belt_matrix)
     Aa = _copy_as(Ab, "aij")
     dense = _copy_as(Aa, "dense").getDenseArray().copy()
     n = dense.shape[0]
@@ -104,7 +112,7 @@ def test_the_condensed_layout_is_the_cell_structure(belt_matrix):
     inner = x[lay.interior]
     assert np.all((inner > x[lay.vertices[:-1], None]) & (inner < x[lay.vertices[1:], None]))
     # a coupling beyond a cell's nodes (a global unknown) is refused, not solved wrongly
-    rd = linsolve.MatrixReader(belt_matrix.integ.A)
+    rd = linsolve.MatrixReader(_baij(belt_matrix))
     ip, ix = rd.indptr.copy(), rd.indices.copy()
     row0 = np.arange(ip[0], ip[1])
     far = int(lay.vertices[-1]) * 20
@@ -116,7 +124,7 @@ def test_the_condensed_layout_is_the_cell_structure(belt_matrix):
 
 
 def test_reader_reads_aij_and_baij_in_place(belt_matrix):
-    Ab = belt_matrix.integ.A
+    Ab = _baij(belt_matrix)
     Aa = _copy_as(Ab, "aij")
     for M in (Ab, Aa):
         rd = linsolve.MatrixReader(M)

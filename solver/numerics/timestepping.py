@@ -242,9 +242,9 @@ class TSIntegrator:
             self._atol_vec = self.b.duplicate()
             self._atol_vec.getArray()[:] = np.asarray(atol, dtype=float)
             ts.setTolerances(rtol=rtol, atol=self._atol_vec)
-        ordering = _configure(ts, f"belt{id(self)}_",
-                              _ts_options(order, dt_min, dt_max, max_newton, newton_atol * n**0.5, linear_solver,
-                                          petsc_options))
+        merged, ordering = _ts_options(order, dt_min, dt_max, max_newton, newton_atol * n**0.5, linear_solver,
+                                       petsc_options)
+        _configure(ts, f"belt{id(self)}_", merged)
         if linear_solver != "petsc":
             self._pc_ctx = _python_context(linear_solver, ordering, V)
             pc = ts.getSNES().getKSP().getPC()
@@ -576,8 +576,8 @@ def default_linear_solver() -> str:
     return "sparse" if SPARSE_LU_PETSC[0] <= v < SPARSE_LU_PETSC[1] else "petsc"
 
 
-def _ts_options(order, dt_min, dt_max, max_newton, snes_atol, linear_solver, petsc_options) -> dict:
-    """The PETSc options of the integrator (BDF, basic adaptivity, Newton, LU), the user's on top."""
+def _ts_options(order, dt_min, dt_max, max_newton, snes_atol, linear_solver, petsc_options) -> tuple[dict, str]:
+    """The PETSc options of the integrator (BDF, basic adaptivity, Newton, LU), the user's on top; the LU ordering."""
     # LU with quotient minimum degree: on the rod's block-banded Jacobian (2420 dofs, 100
     # nonzeros a row at 40 P3 cells) its numeric refactorisation measured 11.6 ms
     # against 23.5 ms with nested dissection (fill 240k against 264k), MUMPS 65 ms
@@ -588,18 +588,17 @@ def _ts_options(order, dt_min, dt_max, max_newton, snes_atol, linear_solver, pet
               "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
               "pc_factor_mat_ordering_type": "qmd"}
     merged.update(petsc_options or {})
-    merged["_ordering"] = str(merged["pc_factor_mat_ordering_type"])
+    ordering = str(merged["pc_factor_mat_ordering_type"])
     if linear_solver != "petsc":    # the PC is a python context (set by the integrator)
         for k in ("pc_type", "pc_factor_mat_solver_type", "pc_factor_mat_ordering_type"):
             merged.pop(k, None)
-    return merged
+    return merged, ordering
 
 
-def _configure(ts, prefix: str, merged: dict) -> str:
-    """Set the options ``merged`` on ``ts``, its SNES and KSP (under ``prefix``, removed after); the LU ordering."""
+def _configure(ts, prefix: str, merged: dict) -> None:
+    """Set the options ``merged`` on ``ts``, its SNES and KSP (under ``prefix``, removed after)."""
     from solver.errors import ParameterError
 
-    ordering = merged.pop("_ordering")
     ts.setOptionsPrefix(prefix)
     opts = PETSc.Options()
     for k, v in merged.items():
@@ -613,7 +612,6 @@ def _configure(ts, prefix: str, merged: dict) -> str:
     finally:
         for k in merged:
             opts.delValue(prefix + k)
-    return ordering
 
 
 def _python_context(linear_solver: str, ordering: str, V):
